@@ -93,6 +93,8 @@ class Detector:
         oracle: True if the detector is seeded with the (rounded) true position, a
             reproduction of a published protocol; such rows are flagged in every table.
         constant_score: True if the score carries no information (position-only nets).
+        position_tolerance_px: how close the top candidate must come to a clean rendered
+            marker in the contract checks (declared by the plugin, shown in reports).
     """
 
     name: ClassVar[str] = ""
@@ -102,6 +104,7 @@ class Detector:
     raw_input: ClassVar[bool] = False
     oracle: ClassVar[bool] = False
     constant_score: ClassVar[bool] = False
+    position_tolerance_px: ClassVar[float] = 1.0
 
     def __init__(self, **options: Any) -> None:
         self.config: dict[str, Any] = resolve_options(self.name or type(self).__name__, self.options, options)

@@ -1,0 +1,203 @@
+"""The Python API that the CLI, notebooks and scripts share."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import sys
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from . import __version__, environment
+from .detector import Detector
+from .errors import UsageError
+from .metrics import DEFAULT_RADIUS_PX, PatchScorer, choose_threshold
+from .plugins import Registry, get_registry
+from .predictions import cache_name, from_records, read_chunks
+from .results import Results, ensure_writable
+from .runner import RunSettings, concat, evaluate
+
+DEFAULT_DATASET = "synthetic-easy"
+DEFAULT_N = 4000
+DEFAULT_TUNE_N = 2000
+
+
+def patch_detectors(registry: Registry) -> list[str]:
+    """Every registered detector that works on patches of grey images (the default set)."""
+    return sorted(n for n, e in registry.detectors.items() if "patch" in e.cls.modes and not e.cls.raw_input)
+
+
+def resolve_detectors(spec: str | Sequence[str | Detector] | None, registry: Registry, mode: str,
+                      options: Mapping[str, Mapping[str, Any]] | None = None) -> list[Detector]:
+    """Detector instances for a spec: None/'all', 'a,b', or a list of names or instances."""
+    options = dict(options or {})
+    if spec is None or spec == "all" or spec == ["all"]:
+        names: list[str | Detector] = [n for n in sorted(registry.detectors)
+                                       if mode in registry.detectors[n].cls.modes]
+    elif isinstance(spec, str):
+        names = [s.strip() for s in spec.split(",") if s.strip()]
+    else:
+        names = list(spec)
+    if not names:
+        raise UsageError("no detectors selected")
+    out: list[Detector] = []
+    for item in names:
+        if isinstance(item, Detector):
+            out.append(item)
+            continue
+        entry = registry.detector_entry(item)
+        if mode not in entry.cls.modes:
+            raise UsageError(f"detector {item!r} does not support {mode} mode (it supports {sorted(entry.cls.modes)})")
+        out.append(entry.cls(**options.pop(item, {})))
+    if options:
+        raise UsageError(f"options given for detectors not in the run: {', '.join(sorted(options))}")
+    return out
+
+
+def protocol_notes(settings: RunSettings, dataset_name: str) -> dict[str, str]:
+    """The protocol block of every report, generated from the run's settings."""
+    return {
+        "matching_radius_px": settings.radius,
+        "threshold_rule": (f"per detector, the score threshold maximising F1 on the first {settings.tune_n} samples "
+                           "of the tune split (halfway to the next lower score), applied unchanged on "
+                           f"{settings.split}"),
+        "rmse_definition": ("rmse_px = sqrt(mean(dx^2+dy^2)) over true positives (Euclidean); rmse_axis_px = "
+                            "sqrt(mean over both axes of d^2) = rmse_px/sqrt(2), the paper's Table I RMSE"),
+        "accuracy_definition": ("patch mode: top candidate only; a positive called positive but farther than the "
+                                "radius is a false positive and a miss, and counts wrong for accuracy"),
+        "coordinate_convention": "(x, y) px, x right, y down, origin at the centre of the top-left pixel",
+        "negatives": ("half of each split: random crops of real photos without markers plus constant images "
+                      f"({dataset_name} manifest in datasets/)"),
+        "timing": (f"separate pass after accuracy: {settings.timing_n} test images, 1 warm-up, median of "
+                   f"{settings.repeats} repeats; fps_single calls detect() one image at a time, fps_batch "
+                   "detect_batch() in batches; threads as recorded"),
+        "oracle": ("rows flagged oracle are seeded with the rounded true position (the paper's cornerSubPix "
+                   "protocol; negatives seeded at the patch centre) and are not fair detectors"),
+    }
+
+
+def _progress_factory(enabled: bool | None):
+    if enabled is False:
+        from .runner import _no_progress
+
+        return _no_progress
+    from tqdm.auto import tqdm
+
+    def make(total: int, desc: str):
+        return tqdm(total=total, desc=desc, unit="img", leave=False, file=sys.stderr,
+                    disable=None if enabled is None else not enabled)
+
+    return make
+
+
+def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = DEFAULT_DATASET, split: str = "test",
+        n: int = DEFAULT_N, tune_n: int = DEFAULT_TUNE_N, seed: int | None = None, out: str | Path | None = None,
+        threads: int | None = None, fps: bool = True, radius: float = DEFAULT_RADIUS_PX,
+        options: Mapping[str, Mapping[str, Any]] | None = None, progress: bool | None = None,
+        timing_n: int = 512, repeats: int = 5, chunk_size: int = 1000, registry: Registry | None = None,
+        command: str | None = None) -> Results:
+    """Run detectors on a dataset split and return the results (written to ``out`` if given).
+
+    Args:
+        detectors: None or "all" (every detector for the dataset's mode), "a,b", or a list
+            of names / Detector instances.
+        dataset: a registered dataset name. n: samples of ``split`` (patch datasets: half
+            positives). tune_n: samples of the tune split used to choose each threshold.
+        seed: dataset seed (None = the standard seed). threads: thread budget given to
+            OpenCV and the detectors. fps: run the timing pass. options: per-detector
+            keyword options, ``{"harris": {"k": 0.05}}``.
+    """
+    registry = registry or get_registry()
+    for name, value in (("n", n), ("tune_n", tune_n), ("timing_n", timing_n), ("repeats", repeats),
+                        ("chunk_size", chunk_size)):
+        if not isinstance(value, (int, np.integer)) or value < 1:
+            raise UsageError(f"{name} must be a positive integer, got {value!r}")
+    if threads is not None and threads < 1:
+        raise UsageError(f"threads must be >= 1, got {threads}")
+    if not (radius > 0 and math.isfinite(radius)):
+        raise UsageError(f"radius must be a positive number of pixels, got {radius}")
+    ds = registry.build_dataset(dataset, seed=seed)
+    ds.check_split(split)
+    if split == "tune":
+        raise UsageError("evaluating on the tune split would choose and test thresholds on the same data")
+    if ds.mode != "patch":
+        raise UsageError(f"dataset {dataset!r} is a {ds.mode}-mode dataset; this version of markerbench "
+                         "evaluates patch-mode datasets only")
+    dets = resolve_detectors(detectors, registry, ds.mode, options)
+    out_path = Path(out) if out is not None else None
+    if out_path is not None:
+        ensure_writable(out_path)
+    if threads is not None:
+        import cv2
+
+        cv2.setNumThreads(int(threads))
+    settings = RunSettings(split=split, n=int(n), tune_n=int(tune_n), radius=float(radius), fps=fps,
+                           timing_n=int(timing_n), repeats=int(repeats), chunk_size=int(chunk_size), threads=threads)
+    pred_dir = out_path / "predictions" if out_path is not None else None
+    make_bar = _progress_factory(progress)
+    rows, errors = [], {}
+    for det in dets:
+        info = _plugin_of(registry, det)
+        row, err = evaluate(det, info, ds, settings, pred_dir, make_bar)
+        rows.append(row)
+        errors[f"{det.name}|{ds.name}"] = err
+    doc = {
+        "markerbench_version": __version__,
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "environment": environment.collect(threads, [{"name": p.name, "version": p.version} for p in registry.plugins],
+                                           registry.pm),
+        "config": {"command": command, "detectors": [d.name for d in dets], "dataset": ds.name, "split": split,
+                   "n": int(n), "tune_n": int(tune_n), "seed": ds.seed, "threads": threads, "fps": fps,
+                   "radius_px": radius, "timing_n": timing_n, "repeats": repeats, "chunk_size": chunk_size},
+        "datasets": [ds.describe()],
+        "protocol": protocol_notes(settings, ds.name),
+        "results": rows,
+    }
+    results = Results(doc, errors)
+    if out_path is not None:
+        results.write(out_path)
+    return results
+
+
+def _plugin_of(registry: Registry, det: Detector) -> dict[str, str]:
+    entry = registry.detectors.get(det.name)
+    if entry is not None and entry.cls is type(det):
+        return {"name": entry.plugin.name, "version": entry.plugin.version}
+    module = type(det).__module__.split(".")[0]
+    return {"name": module, "version": str(getattr(sys.modules.get(module), "__version__", "unknown"))}
+
+
+def rescore(out: str | Path, radius: float | None = None) -> Results:
+    """Recompute every metric of a run folder from its predictions cache; no detector runs.
+
+    Timing figures are kept from the original results.json. With ``radius`` the
+    matching radius (and so the thresholds) can be changed after the fact.
+    """
+    out = Path(out)
+    old = Results.load(out)
+    radius = float(radius if radius is not None else old.doc["config"].get("radius_px", DEFAULT_RADIUS_PX))
+    errors: dict[str, np.ndarray] = {}
+    for row in old.rows:
+        if row["status"] != "ok":
+            continue
+        tune_path = out / "predictions" / cache_name(row["detector"], row["dataset"], "tune")
+        test_path = out / "predictions" / cache_name(row["detector"], row["dataset"], row["split"])
+        for p in (tune_path, test_path):
+            if not p.exists():
+                raise UsageError(f"{p}: predictions cache missing; rerun `markerbench run` with --out {out}")
+        threshold, tune_f1 = choose_threshold(concat(list(read_chunks(tune_path))), radius)
+        scorer = PatchScorer(threshold, radius)
+        for pred in read_chunks(test_path):
+            scorer.update(pred)
+        row.update(scorer.result())
+        row["threshold"] = threshold if math.isfinite(threshold) else None
+        row["tune_f1"] = tune_f1
+        row["radius_px"] = radius
+        errors[f"{row['detector']}|{row['dataset']}"] = scorer.errors_sample()
+    old.doc["config"]["radius_px"] = radius
+    old.doc["protocol"]["matching_radius_px"] = radius
+    results = Results(old.doc, errors)
+    results.write(out)
+    return results

@@ -1,0 +1,194 @@
+"""The ``markerbench`` command line: a thin layer over :mod:`markerbench.api`.
+
+Exit codes: 0 success; 1 the run finished but a detector or check failed; 2 bad usage
+or bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+from . import __version__
+from .errors import MarkerbenchError, UsageError
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+DEFAULT_OUT = Path("reports/latest")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse exits 2 already; keep it one line
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_USAGE, f"markerbench: error: {message}\n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _parse_options(items: Sequence[str]) -> dict[str, dict[str, str]]:
+    """``-O harris.k=0.05`` -> {"harris": {"k": "0.05"}} (values coerced by each detector)."""
+    out: dict[str, dict[str, str]] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        det, dot, opt = key.partition(".")
+        if not (sep and dot and det and opt):
+            raise UsageError(f"bad option {item!r}: expected DETECTOR.OPTION=VALUE, e.g. harris.k=0.05")
+        out.setdefault(det, {})[opt] = value
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="markerbench", description="Compare detectors of fiducial-marker centres.")
+    p.add_argument("--version", action="version", version=f"markerbench {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    ls = sub.add_parser("list", help="list detectors and datasets with the plugin providing each")
+    ls.add_argument("--json", action="store_true", help="machine-readable output")
+
+    r = sub.add_parser("run", help="run detectors on a dataset and write a report")
+    r.add_argument("--detectors", default=None,
+                   help="comma-separated names, or 'all' (default: every built-in patch detector)")
+    r.add_argument("--dataset", default="synthetic-easy", help="dataset name (default: synthetic-easy)")
+    r.add_argument("--split", default="test", choices=["train", "test"], help="split to evaluate (default: test)")
+    r.add_argument("--n", type=_positive_int, default=4000, help="samples of the split; half have a marker (4000)")
+    r.add_argument("--tune-n", type=_positive_int, default=2000, help="tune-split samples for thresholds (2000)")
+    r.add_argument("--seed", type=int, default=None, help="dataset seed (default: the standard seed)")
+    r.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default: {DEFAULT_OUT})")
+    r.add_argument("--threads", type=_positive_int, default=None, help="thread budget for OpenCV and detectors")
+    r.add_argument("--no-fps", dest="fps", action="store_false", help="skip the timing pass")
+    r.add_argument("--radius", type=float, default=4.0, help="matching radius in px (default: 4, the paper's)")
+    r.add_argument("--timing-n", type=_positive_int, default=512, help="images in the timing pass (512)")
+    r.add_argument("--repeats", type=_positive_int, default=5, help="timing repeats; the median is reported (5)")
+    r.add_argument("-O", "--option", action="append", default=[], metavar="DET.KEY=VALUE",
+                   help="a detector option, e.g. -O corner-subpix.win_size=4 (repeatable)")
+    r.add_argument("--quiet", action="store_true", help="no progress bars and no table")
+
+    c = sub.add_parser("check-plugin", help="run the detector contract checks on a detector or a plugin's detectors")
+    c.add_argument("name", help="a detector name, or a plugin distribution name (all its detectors)")
+
+    rep = sub.add_parser("report", help="recompute metrics and reports of a run folder from its predictions cache")
+    rep.add_argument("run_dir", type=Path)
+    rep.add_argument("--radius", type=float, default=None, help="re-match with another radius")
+    return p
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from .plugins import get_registry
+
+    reg = get_registry()
+    detectors = [{"name": n, "plugin": e.plugin.name, "version": e.plugin.version, "modes": sorted(e.cls.modes),
+                  "oracle": e.cls.oracle, "raw_input": e.cls.raw_input, "description": e.cls.description,
+                  "options": {k: o.describe() for k, o in e.cls.options.items()}}
+                 for n, e in sorted(reg.detectors.items())]
+    datasets = [{"name": n, "plugin": e.plugin.name, "version": e.plugin.version, "dataset_version": e.cls.version,
+                 "mode": e.cls.mode, "description": e.cls.description} for n, e in sorted(reg.datasets.items())]
+    problems = [{"error": str(p), "traceback": getattr(p, "traceback_text", "")} for p in reg.problems]
+    if args.json:
+        print(json.dumps({"detectors": detectors, "datasets": datasets, "problems": problems}, indent=2))
+    else:
+        print("Detectors:")
+        for d in detectors:
+            flag = " [oracle]" if d["oracle"] else ""
+            print(f"  {d['name']:<24} {','.join(d['modes']):<11} {d['plugin']} {d['version']}{flag}  {d['description']}")
+        print("Datasets:")
+        for d in datasets:
+            print(f"  {d['name']:<24} {d['mode']:<11} {d['plugin']} {d['version']} (v{d['dataset_version']})  "
+                  f"{d['description']}")
+        for p in problems:
+            print(f"Problem: {p['error']}", file=sys.stderr)
+            if p["traceback"]:
+                print(p["traceback"], file=sys.stderr)
+    return EXIT_OK
+
+
+def _print_table(rows: list[dict[str, Any]]) -> None:
+    def f(v: Any, fmt: str) -> str:
+        return "-" if v is None else format(v, fmt)
+
+    print(f"{'detector':<24} {'rmse_axis':>9} {'rmse':>7} {'F1':>6} {'acc':>6} {'fps_single':>11} {'fps_batch':>10}  status")
+    for r in rows:
+        name = r["detector"] + (" (oracle)" if r.get("oracle") else "")
+        print(f"{name:<24} {f(r['rmse_axis_px'], '.4f'):>9} {f(r['rmse_px'], '.3f'):>7} {f(r['f1'], '.3f'):>6} "
+              f"{f(r['accuracy'], '.3f'):>6} {f(r['fps_single'], ',.0f'):>11} {f(r['fps_batch'], ',.0f'):>10}  "
+              f"{r['status']}{': ' + r['error'] if r['error'] else ''}")
+
+
+def cmd_run(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from .api import run
+
+    results = run(detectors=args.detectors, dataset=args.dataset, split=args.split, n=args.n, tune_n=args.tune_n,
+                  seed=args.seed, out=args.out, threads=args.threads, fps=args.fps, radius=args.radius,
+                  options=_parse_options(args.option), progress=False if args.quiet else None,
+                  timing_n=args.timing_n, repeats=args.repeats,
+                  command="markerbench " + " ".join(shlex.quote(a) for a in argv))
+    if not args.quiet:
+        _print_table(results.rows)
+        print(f"\nWrote {args.out}/results.json, results.csv, report.md, report.html, plots/")
+    for r in results.failed:
+        print(f"markerbench: detector {r['detector']} failed: {r['error']}", file=sys.stderr)
+    return EXIT_FAILED if results.failed else EXIT_OK
+
+
+def cmd_check_plugin(args: argparse.Namespace) -> int:
+    from .plugins import get_registry
+    from .testing.checks import run_checks
+
+    reg = get_registry()
+    names = [n for n, e in sorted(reg.detectors.items()) if e.plugin.name == args.name]
+    if not names:
+        reg.detector_entry(args.name)  # raises UsageError listing the known names
+        names = [args.name]
+    failed = 0
+    for name in names:
+        for res in run_checks(lambda name=name: reg.build_detector(name)):
+            print(f"{'PASS' if res.passed else 'FAIL'}  {name:<24} {res.name:<22} {res.message}")
+            failed += not res.passed
+    print(f"{failed} failed" if failed else "all checks passed")
+    return EXIT_FAILED if failed else EXIT_OK
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from .api import rescore
+
+    results = rescore(args.run_dir, radius=args.radius)
+    _print_table(results.rows)
+    return EXIT_FAILED if results.failed else EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "list":
+            return cmd_list(args)
+        if args.command == "run":
+            return cmd_run(args, argv)
+        if args.command == "check-plugin":
+            return cmd_check_plugin(args)
+        if args.command == "report":
+            return cmd_report(args)
+    except UsageError as exc:
+        print(f"markerbench: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except MarkerbenchError as exc:
+        print(f"markerbench: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("markerbench: interrupted", file=sys.stderr)
+        return 130
+    raise AssertionError(f"unhandled command {args.command}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
