@@ -116,10 +116,10 @@ def _print_table(rows: list[dict[str, Any]]) -> None:
     def f(v: Any, fmt: str) -> str:
         return "-" if v is None else format(v, fmt)
 
-    print(f"{'detector':<24} {'rmse_axis':>9} {'rmse':>7} {'F1':>6} {'acc':>6} {'fps_single':>11} {'fps_batch':>10}  status")
+    print(f"{'detector':<30} {'rmse_axis':>9} {'rmse':>7} {'F1':>6} {'acc':>6} {'fps_single':>11} {'fps_batch':>10}  status")
     for r in rows:
         name = r["detector"] + (" (oracle)" if r.get("oracle") else "")
-        print(f"{name:<24} {f(r['rmse_axis_px'], '.4f'):>9} {f(r['rmse_px'], '.3f'):>7} {f(r['f1'], '.3f'):>6} "
+        print(f"{name:<30} {f(r['rmse_axis_px'], '.4f'):>9} {f(r['rmse_px'], '.3f'):>7} {f(r['f1'], '.3f'):>6} "
               f"{f(r['accuracy'], '.3f'):>6} {f(r['fps_single'], ',.0f'):>11} {f(r['fps_batch'], ',.0f'):>10}  "
               f"{r['status']}{': ' + r['error'] if r['error'] else ''}")
 

@@ -1,0 +1,1 @@
+"""Synthetic Secchi-disk generators: geometry, exact and reference renderers, datasets."""
