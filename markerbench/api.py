@@ -6,7 +6,7 @@ import datetime as _dt
 import math
 import sys
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -15,27 +15,27 @@ from .detector import Detector
 from .errors import UsageError
 from .metrics import DEFAULT_RADIUS_PX, PatchScorer, choose_threshold
 from .plugins import Registry, get_registry
-from .predictions import cache_name, from_records, read_chunks
+from .predictions import cache_name, read_chunks
 from .results import Results, ensure_writable
-from .runner import RunSettings, concat, evaluate
+from .runner import RunSettings, concat, evaluate, positives_only
 
 DEFAULT_DATASET = "synthetic-easy"
-DEFAULT_N = 4000
-DEFAULT_TUNE_N = 2000
-
-
-def patch_detectors(registry: Registry) -> list[str]:
-    """Every registered detector that works on patches of grey images (the default set)."""
-    return sorted(n for n, e in registry.detectors.items() if "patch" in e.cls.modes and not e.cls.raw_input)
+DEFAULT_N = 32000
+DEFAULT_TUNE_N = 4000
 
 
 def resolve_detectors(spec: str | Sequence[str | Detector] | None, registry: Registry, mode: str,
-                      options: Mapping[str, Mapping[str, Any]] | None = None) -> list[Detector]:
-    """Detector instances for a spec: None/'all', 'a,b', or a list of names or instances."""
+                      options: Mapping[str, Mapping[str, Any]] | None = None,
+                      raw_input: bool = False) -> list[Detector]:
+    """Detector instances for a spec: None/'all', 'a,b', or a list of names or instances.
+
+    'all' means every detector for the dataset's mode and input kind (grey or raw Bayer).
+    """
     options = dict(options or {})
     if spec is None or spec == "all" or spec == ["all"]:
         names: list[str | Detector] = [n for n in sorted(registry.detectors)
-                                       if mode in registry.detectors[n].cls.modes]
+                                       if mode in registry.detectors[n].cls.modes
+                                       and registry.detectors[n].cls.raw_input == raw_input]
     elif isinstance(spec, str):
         names = [s.strip() for s in spec.split(",") if s.strip()]
     else:
@@ -125,7 +125,7 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
     if ds.mode != "patch":
         raise UsageError(f"dataset {dataset!r} is a {ds.mode}-mode dataset; this version of markerbench "
                          "evaluates patch-mode datasets only")
-    dets = resolve_detectors(detectors, registry, ds.mode, options)
+    dets = resolve_detectors(detectors, registry, ds.mode, options, raw_input=bool(ds.raw_input))
     out_path = Path(out) if out is not None else None
     if out_path is not None:
         ensure_writable(out_path)
@@ -184,16 +184,21 @@ def rescore(out: str | Path, radius: float | None = None) -> Results:
             continue
         tune_path = out / "predictions" / cache_name(row["detector"], row["dataset"], "tune")
         test_path = out / "predictions" / cache_name(row["detector"], row["dataset"], row["split"])
-        for p in (tune_path, test_path):
+        position_only = bool(row.get("constant_score"))
+        for p in (test_path,) if position_only else (tune_path, test_path):
             if not p.exists():
                 raise UsageError(f"{p}: predictions cache missing; rerun `markerbench run` with --out {out}")
-        threshold, tune_f1 = choose_threshold(concat(list(read_chunks(tune_path))), radius)
+        if position_only:
+            threshold = -math.inf
+        else:
+            threshold, row["tune_f1"] = choose_threshold(concat(list(read_chunks(tune_path))), radius)
         scorer = PatchScorer(threshold, radius)
         for pred in read_chunks(test_path):
-            scorer.update(pred)
+            scorer.update(positives_only(pred) if position_only else pred)
         row.update(scorer.result())
+        if position_only:
+            row.update(precision=None, f1=None, accuracy=None)
         row["threshold"] = threshold if math.isfinite(threshold) else None
-        row["tune_f1"] = tune_f1
         row["radius_px"] = radius
         errors[f"{row['detector']}|{row['dataset']}"] = scorer.errors_sample()
     old.doc["config"]["radius_px"] = radius

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from . import __version__
+from .api import DEFAULT_N, DEFAULT_TUNE_N
 from .errors import MarkerbenchError, UsageError
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -61,8 +62,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated names, or 'all' (default: every built-in patch detector)")
     r.add_argument("--dataset", default="synthetic-easy", help="dataset name (default: synthetic-easy)")
     r.add_argument("--split", default="test", choices=["train", "test"], help="split to evaluate (default: test)")
-    r.add_argument("--n", type=_positive_int, default=4000, help="samples of the split; half have a marker (4000)")
-    r.add_argument("--tune-n", type=_positive_int, default=2000, help="tune-split samples for thresholds (2000)")
+    r.add_argument("--n", type=_positive_int, default=DEFAULT_N,
+                   help=f"samples of the split; half have a marker (default {DEFAULT_N:,}: the paper's 16,000 + 16,000)")
+    r.add_argument("--tune-n", type=_positive_int, default=DEFAULT_TUNE_N,
+                   help=f"tune-split samples used to choose each threshold (default {DEFAULT_TUNE_N:,})")
     r.add_argument("--seed", type=int, default=None, help="dataset seed (default: the standard seed)")
     r.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default: {DEFAULT_OUT})")
     r.add_argument("--threads", type=_positive_int, default=None, help="thread budget for OpenCV and detectors")
@@ -80,7 +83,18 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="recompute metrics and reports of a run folder from its predictions cache")
     rep.add_argument("run_dir", type=Path)
     rep.add_argument("--radius", type=float, default=None, help="re-match with another radius")
+    _plugin_commands(sub)
     return p
+
+
+def _plugin_commands(sub: Any) -> None:
+    """Subcommands contributed by plugins (``register_commands``): train, export, ..."""
+    from .plugins import get_registry
+
+    try:
+        get_registry().pm.hook.register_commands(subparsers=sub)
+    except Exception as exc:  # a plugin's broken command must not disable the CLI
+        print(f"markerbench: warning: a plugin failed to add its commands: {exc}", file=sys.stderr)
 
 
 def cmd_list(args: argparse.Namespace) -> int:
@@ -178,6 +192,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return cmd_check_plugin(args)
         if args.command == "report":
             return cmd_report(args)
+        if hasattr(args, "handler"):
+            return int(args.handler(args))
     except UsageError as exc:
         print(f"markerbench: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -27,3 +27,8 @@ def register_datasets() -> list[type]:
 @hookspec
 def machine_info(info: dict[str, Any]) -> None:
     """Add keys to the environment recorded in every results file (update ``info``)."""
+
+
+@hookspec
+def register_commands(subparsers: Any) -> None:
+    """Add subcommands to ``markerbench`` (argparse ``subparsers``); set ``handler=fn(args) -> int``."""

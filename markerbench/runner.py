@@ -116,6 +116,12 @@ def stream_predictions(det: Detector, dataset: Dataset, split: str, n: int, sett
         writer.close()
 
 
+def positives_only(pred: PatchPredictions) -> PatchPredictions:
+    keep = pred.has_gt
+    return PatchPredictions(pred.has_gt[keep], pred.gt_xy[keep], pred.has_pred[keep], pred.pred_xy[keep],
+                            pred.score[keep])
+
+
 def concat(preds: list[PatchPredictions]) -> PatchPredictions:
     return PatchPredictions(*(np.concatenate([getattr(p, f) for p in preds])
                               for f in ("has_gt", "gt_xy", "has_pred", "pred_xy", "score")))
@@ -162,15 +168,24 @@ def evaluate(det: Detector, plugin: dict[str, str], dataset: Dataset, settings: 
     errors = np.zeros(0)
     try:
         det.set_threads(settings.threads)
-        tune_cache = pred_dir / cache_name(det.name, dataset.name, "tune") if pred_dir else None
-        tune = concat(list(stream_predictions(det, dataset, "tune", settings.tune_n, settings, tune_cache, progress)))
-        threshold, tune_f1 = choose_threshold(tune, settings.radius)
-        row["tune_f1"] = tune_f1
+        if det.constant_score:
+            # Position-only: the score says nothing, so there is no decision to tune and
+            # only positives are scored (RMSE); F1, precision and accuracy do not apply.
+            threshold = -math.inf
+            row["note"] = "position-only: scored on positives only; no marker/no-marker decision"
+        else:
+            tune_cache = pred_dir / cache_name(det.name, dataset.name, "tune") if pred_dir else None
+            tune = concat(list(stream_predictions(det, dataset, "tune", settings.tune_n, settings, tune_cache,
+                                                  progress)))
+            threshold, row["tune_f1"] = choose_threshold(tune, settings.radius)
         scorer = PatchScorer(threshold, settings.radius)
         cache = pred_dir / cache_name(det.name, dataset.name, settings.split) if pred_dir else None
         for pred in stream_predictions(det, dataset, settings.split, settings.n, settings, cache, progress):
-            scorer.update(pred)
+            scorer.update(positives_only(pred) if det.constant_score else pred)
         row.update(scorer.result())
+        if det.constant_score:
+            for k in ("precision", "f1", "accuracy"):
+                row[k] = None
         row["threshold"] = threshold if math.isfinite(threshold) else None
         errors = scorer.errors_sample()
         if settings.fps:

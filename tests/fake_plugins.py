@@ -74,10 +74,21 @@ class WrongCount(Detector):
         return [Detections.empty()] * (len(images) - 1)
 
 
+class PositionOnly(BrightestPixel):
+    name = "position-only"
+    description = "brightest pixel with a constant score"
+    constant_score = True
+
+    def detect(self, image):
+        d = super().detect(image)
+        return Detections(d.xy, np.ones(len(d)))
+
+
+
 class GoodPlugin:
     @hookimpl
     def register_detectors(self):
-        return [BrightestPixel, Crashes, NanOut, WrongCount]
+        return [BrightestPixel, Crashes, NanOut, WrongCount, PositionOnly]
 
     @hookimpl
     def register_datasets(self):
@@ -108,3 +119,4 @@ class BadNamePlugin:
             name = "Bad_Name"
 
         return [Bad]
+

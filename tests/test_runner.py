@@ -103,3 +103,12 @@ def test_rerun_replaces_results_atomically(registry, tmp_path):
     assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]
     cache = np.load(out / "predictions" / "brightest-pixel__dots__test.npy")
     assert len(cache) == 100 and cache["has_gt"].sum() == 50
+
+
+def test_position_only_detectors_are_scored_on_positives_only(registry, tmp_path):
+    row = small_run(tmp_path, "position-only", fps=False).rows[0]
+    assert row["status"] == "ok" and row["n_samples"] == 100 and row["n_positive"] == 100
+    assert row["rmse_px"] == 0.0 and row["recall"] == 1.0
+    assert row["f1"] is None and row["accuracy"] is None and row["precision"] is None and "position-only" in row["note"]
+    again = rescore(tmp_path / "out").rows[0]
+    assert again["rmse_px"] == 0.0 and again["f1"] is None
