@@ -17,7 +17,7 @@ from .metrics import DEFAULT_RADIUS_PX, PatchScorer, choose_threshold
 from .plugins import Registry, get_registry
 from .predictions import cache_name, read_chunks
 from .results import Results, ensure_writable
-from .runner import RunSettings, concat, evaluate, positives_only
+from .runner import TIMING_WHERE, RunSettings, concat, evaluate, positives_only
 
 DEFAULT_DATASET = "synthetic-easy"
 DEFAULT_N = 32000
@@ -97,7 +97,7 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         threads: int | None = None, fps: bool = True, radius: float = DEFAULT_RADIUS_PX,
         options: Mapping[str, Mapping[str, Any]] | None = None, progress: bool | None = None,
         timing_n: int = 512, repeats: int = 5, chunk_size: int = 1000, registry: Registry | None = None,
-        command: str | None = None) -> Results:
+        command: str | None = None, executor: Any = None, address: str | None = None) -> Results:
     """Run detectors on a dataset split and return the results (written to ``out`` if given).
 
     Args:
@@ -108,6 +108,9 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         seed: dataset seed (None = the standard seed). threads: thread budget given to
             OpenCV and the detectors. fps: run the timing pass. options: per-detector
             keyword options, ``{"harris": {"k": 0.05}}``.
+        executor: where the accuracy passes run: None/"local" (in-process), "dask" (with
+            ``address`` HOST:PORT, else a LocalCluster), or a ``markerbench.executors.Executor``.
+            The numbers are the same either way; timing passes always run in this process.
     """
     registry = registry or get_registry()
     for name, value in (("n", n), ("tune_n", tune_n), ("timing_n", timing_n), ("repeats", repeats),
@@ -129,36 +132,59 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
     out_path = Path(out) if out is not None else None
     if out_path is not None:
         ensure_writable(out_path)
-    if threads is not None:
-        import cv2
+    import cv2
 
+    if threads is not None:
         cv2.setNumThreads(int(threads))
+    # Detectors get the effective budget (OpenCV's default is one thread per core), so
+    # every row records the thread count it was measured with.
     settings = RunSettings(split=split, n=int(n), tune_n=int(tune_n), radius=float(radius), fps=fps,
-                           timing_n=int(timing_n), repeats=int(repeats), chunk_size=int(chunk_size), threads=threads)
+                           timing_n=int(timing_n), repeats=int(repeats), chunk_size=int(chunk_size),
+                           threads=int(threads) if threads is not None else cv2.getNumThreads())
     pred_dir = out_path / "predictions" if out_path is not None else None
     make_bar = _progress_factory(progress)
-    rows, errors = [], {}
-    for det in dets:
-        info = _plugin_of(registry, det)
-        row, err = evaluate(det, info, ds, settings, pred_dir, make_bar)
-        rows.append(row)
-        errors[f"{det.name}|{ds.name}"] = err
+    from .executors import make_executor, run_sharded
+
+    ex = make_executor(executor, address)
+    try:
+        if ex.name == "local":
+            rows, errors = [], {}
+            for det in dets:
+                row, err = evaluate(det, _plugin_of(registry, det), ds, settings, pred_dir, make_bar)
+                rows.append(row)
+                errors[f"{det.name}|{ds.name}"] = err
+        else:
+            rows, errors = run_sharded(ex, dets, [_plugin_of(registry, det) for det in dets], ds, settings,
+                                       pred_dir, make_bar)
+        where = ex.describe()
+    finally:
+        if ex is not executor:
+            ex.close()
     doc = {
         "markerbench_version": __version__,
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "environment": environment.collect(threads, [{"name": p.name, "version": p.version} for p in registry.plugins],
-                                           registry.pm),
+        "environment": environment.collect(threads, _plugin_list(registry), registry.pm),
         "config": {"command": command, "detectors": [d.name for d in dets], "dataset": ds.name, "split": split,
                    "n": int(n), "tune_n": int(tune_n), "seed": ds.seed, "threads": threads, "fps": fps,
-                   "radius_px": radius, "timing_n": timing_n, "repeats": repeats, "chunk_size": chunk_size},
+                   "radius_px": radius, "timing_n": timing_n, "repeats": repeats, "chunk_size": chunk_size,
+                   "executor": ex.name, "address": address},
         "datasets": [ds.describe()],
-        "protocol": protocol_notes(settings, ds.name),
+        "protocol": {**protocol_notes(settings, ds.name),
+                     "where_measured": f"accuracy: {where}; timing: {TIMING_WHERE} (after every accuracy pass)"},
         "results": rows,
     }
     results = Results(doc, errors)
     if out_path is not None:
         results.write(out_path)
     return results
+
+
+def _plugin_list(registry: Registry) -> list[dict[str, str]]:
+    """Each plugin distribution once (the core registers several built-in modules)."""
+    seen: dict[tuple[str, str], dict[str, str]] = {}
+    for p in registry.plugins:
+        seen.setdefault((p.name, p.version), {"name": p.name, "version": p.version})
+    return list(seen.values())
 
 
 def _plugin_of(registry: Registry, det: Detector) -> dict[str, str]:
