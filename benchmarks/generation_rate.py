@@ -7,9 +7,12 @@ Reproduce from the repository root:
 Prints the median over repeats (after one warm-up) of: positives only (sample + exact
 render + rounding), negatives only (photo crops and constants), and the full dataset
 streams ``SyntheticEasy().iter_chunks("test", n)`` and the medium one (half negatives,
-noise, rounding, metadata). Ratios are against the supersampled reference renderer
-(ss=16, measured here on a small batch, same process) and against the authors' cairosvg
-generator's ~525 patches/s (quoted from the brief of this benchmark, not measured here).
+noise, rounding, metadata), then synthetic-bayer (24x24 raw RGGB mosaics) and
+synthetic-hard (64x64 scenes, blur, noise, Bayer round trip; n/10 samples, at least
+1000, as it is much slower per patch). Ratios are against the supersampled reference
+renderer (ss=16, measured here on a small batch, same process) and against the authors'
+cairosvg generator's ~525 patches/s (quoted from the brief of this benchmark, not
+measured here; theirs are 24x24 easy patches, except for the hard line's 64x64).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import numpy as np
 
 from markerbench.synthetic.datasets import SyntheticEasy, SyntheticMedium
 from markerbench.synthetic.distributions import sample_easy
+from markerbench.synthetic.hard_datasets import SyntheticBayer, SyntheticHard
 from markerbench.synthetic.negatives import crop_photos
 from markerbench.synthetic.reference import render_reference
 from markerbench.synthetic.render import render_batch
@@ -78,7 +82,9 @@ def main() -> None:
     rows = [("positives only (easy)", rate(positives, args.n, args.repeats)),
             ("negatives only", rate(negatives, args.n, args.repeats)),
             ("synthetic-easy stream", rate(stream(SyntheticEasy), args.n, args.repeats)),
-            ("synthetic-medium stream", rate(stream(SyntheticMedium), args.n, args.repeats))]
+            ("synthetic-medium stream", rate(stream(SyntheticMedium), args.n, args.repeats)),
+            ("synthetic-bayer stream", rate(stream(SyntheticBayer), args.n, args.repeats)),
+            ("synthetic-hard (64x64)", rate(stream(SyntheticHard), max(args.n // 10, 1000), args.repeats))]
     print(f"{'what':26s} {'patches/s':>11s} {'x reference':>12s} {'x authors':>10s}")
     print(f"{'reference ss=16 (100)':26s} {ref:11,.0f} {1.0:12.1f} {ref / AUTHORS_RATE:10.2f}")
     for name, r in rows:

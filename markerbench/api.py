@@ -16,7 +16,10 @@ from .errors import UsageError
 from .metrics import DEFAULT_RADIUS_PX, PatchScorer, choose_threshold
 from .plugins import Registry, get_registry
 from .predictions import cache_name, read_chunks
+from . import fairness
 from .results import Results, ensure_writable
+from .tuning import with_tuned
+from .variants import row_key
 from .runner import TIMING_WHERE, RunSettings, concat, evaluate, positives_only
 
 DEFAULT_DATASET = "synthetic-easy"
@@ -97,7 +100,9 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         threads: int | None = None, fps: bool = True, radius: float = DEFAULT_RADIUS_PX,
         options: Mapping[str, Mapping[str, Any]] | None = None, progress: bool | None = None,
         timing_n: int = 512, repeats: int = 5, chunk_size: int = 1000, registry: Registry | None = None,
-        command: str | None = None, executor: Any = None, address: str | None = None) -> Results:
+        command: str | None = None, executor: Any = None, address: str | None = None,
+        options_file: str | Path | Mapping[str, Any] | None = None, tuned_only: bool = False,
+        bootstrap: int = 1000, bootstrap_seed: int = 0) -> Results:
     """Run detectors on a dataset split and return the results (written to ``out`` if given).
 
     Args:
@@ -111,6 +116,10 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         executor: where the accuracy passes run: None/"local" (in-process), "dask" (with
             ``address`` HOST:PORT, else a LocalCluster), or a ``markerbench.executors.Executor``.
             The numbers are the same either way; timing passes always run in this process.
+        options_file: a ``markerbench tune`` options file (or its content): each covered
+            detector also runs as a "tuned" variant (``tuned_only``: instead of its default).
+        bootstrap: resamples for the confidence intervals and paired comparisons (0: none;
+            needs ``out``), seeded by ``bootstrap_seed``.
     """
     registry = registry or get_registry()
     for name, value in (("n", n), ("tune_n", tune_n), ("timing_n", timing_n), ("repeats", repeats),
@@ -129,6 +138,7 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         raise UsageError(f"dataset {dataset!r} is a {ds.mode}-mode dataset; this version of markerbench "
                          "evaluates patch-mode datasets only")
     dets = resolve_detectors(detectors, registry, ds.mode, options, raw_input=bool(ds.raw_input))
+    dets, tuned_info = with_tuned(dets, options_file, registry, ds, tuned_only)
     out_path = Path(out) if out is not None else None
     if out_path is not None:
         ensure_writable(out_path)
@@ -152,7 +162,7 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
             for det in dets:
                 row, err = evaluate(det, _plugin_of(registry, det), ds, settings, pred_dir, make_bar)
                 rows.append(row)
-                errors[f"{det.name}|{ds.name}"] = err
+                errors[f"{row_key(row)}|{ds.name}"] = err
         else:
             rows, errors = run_sharded(ex, dets, [_plugin_of(registry, det) for det in dets], ds, settings,
                                        pred_dir, make_bar)
@@ -173,6 +183,9 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
                      "where_measured": f"accuracy: {where}; timing: {TIMING_WHERE} (after every accuracy pass)"},
         "results": rows,
     }
+    if tuned_info:
+        doc["config"]["options_file"] = tuned_info
+    fairness.finish(doc, out_path, ds, bootstrap, bootstrap_seed)  # intervals, error analysis, protocol notes
     results = Results(doc, errors)
     if out_path is not None:
         results.write(out_path)
@@ -208,8 +221,8 @@ def rescore(out: str | Path, radius: float | None = None) -> Results:
     for row in old.rows:
         if row["status"] != "ok":
             continue
-        tune_path = out / "predictions" / cache_name(row["detector"], row["dataset"], "tune")
-        test_path = out / "predictions" / cache_name(row["detector"], row["dataset"], row["split"])
+        tune_path = out / "predictions" / cache_name(row_key(row), row["dataset"], "tune")
+        test_path = out / "predictions" / cache_name(row_key(row), row["dataset"], row["split"])
         position_only = bool(row.get("constant_score"))
         for p in (test_path,) if position_only else (tune_path, test_path):
             if not p.exists():
@@ -226,9 +239,11 @@ def rescore(out: str | Path, radius: float | None = None) -> Results:
             row.update(precision=None, f1=None, accuracy=None)
         row["threshold"] = threshold if math.isfinite(threshold) else None
         row["radius_px"] = radius
-        errors[f"{row['detector']}|{row['dataset']}"] = scorer.errors_sample()
+        errors[f"{row_key(row)}|{row['dataset']}"] = scorer.errors_sample()
     old.doc["config"]["radius_px"] = radius
     old.doc["protocol"]["matching_radius_px"] = radius
+    boot = old.doc.get("bootstrap") or {}
+    fairness.finish(old.doc, out, None, int(boot.get("resamples") or 0), int(boot.get("seed") or 0))
     results = Results(old.doc, errors)
     results.write(out)
     return results

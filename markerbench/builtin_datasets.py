@@ -4,8 +4,10 @@ from __future__ import annotations
 
 from .hookspecs import hookimpl
 from .synthetic.datasets import SyntheticEasy, SyntheticMedium
+from .synthetic.hard_datasets import SyntheticBayer, SyntheticHard
+from .synthetic.controlled import SyntheticControlled
 
 
 @hookimpl
 def register_datasets() -> list[type]:
-    return [SyntheticEasy, SyntheticMedium]
+    return [SyntheticEasy, SyntheticMedium, SyntheticHard, SyntheticBayer, SyntheticControlled]

@@ -76,6 +76,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("-O", "--option", action="append", default=[], metavar="DET.KEY=VALUE",
                    help="a detector option, e.g. -O corner-subpix.win_size=4 (repeatable)")
     r.add_argument("--quiet", action="store_true", help="no progress bars and no table")
+    r.add_argument("--options", dest="options_file", type=Path, default=None, metavar="FILE",
+                   help="options file from `markerbench tune`: its detectors also run as tuned variants")
+    r.add_argument("--tuned-only", action="store_true", help="with --options: skip the default variants")
+    r.add_argument("--bootstrap", type=int, default=1000, metavar="N",
+                   help="bootstrap resamples for confidence intervals and paired comparisons (0: none; 1000)")
+    r.add_argument("--bootstrap-seed", type=int, default=0, help="seed of the bootstrap (default 0)")
+    add_executor_arguments(r)
 
     c = sub.add_parser("check-plugin", help="run the detector contract checks on a detector or a plugin's detectors")
     c.add_argument("name", help="a detector name, or a plugin distribution name (all its detectors)")
@@ -85,6 +92,14 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--radius", type=float, default=None, help="re-match with another radius")
     _plugin_commands(sub)
     return p
+
+
+def add_executor_arguments(p: argparse.ArgumentParser) -> None:
+    """``--executor local|dask`` and ``--address HOST:PORT`` (run, sweep, reference)."""
+    p.add_argument("--executor", choices=["local", "dask"], default=None,
+                   help="where accuracy passes run: local (in-process, default) or dask; timing always in-process")
+    p.add_argument("--address", default=None, metavar="HOST:PORT",
+                   help="Dask scheduler to use (with --executor dask; without it a LocalCluster is started)")
 
 
 def _plugin_commands(sub: Any) -> None:
@@ -132,7 +147,7 @@ def _print_table(rows: list[dict[str, Any]]) -> None:
 
     print(f"{'detector':<30} {'rmse_axis':>9} {'rmse':>7} {'F1':>6} {'acc':>6} {'fps_single':>11} {'fps_batch':>10}  status")
     for r in rows:
-        name = r["detector"] + (" (oracle)" if r.get("oracle") else "")
+        name = str(r.get("display_name") or r["detector"]) + (" (oracle)" if r.get("oracle") else "")
         print(f"{name:<30} {f(r['rmse_axis_px'], '.4f'):>9} {f(r['rmse_px'], '.3f'):>7} {f(r['f1'], '.3f'):>6} "
               f"{f(r['accuracy'], '.3f'):>6} {f(r['fps_single'], ',.0f'):>11} {f(r['fps_batch'], ',.0f'):>10}  "
               f"{r['status']}{': ' + r['error'] if r['error'] else ''}")
@@ -144,7 +159,9 @@ def cmd_run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     results = run(detectors=args.detectors, dataset=args.dataset, split=args.split, n=args.n, tune_n=args.tune_n,
                   seed=args.seed, out=args.out, threads=args.threads, fps=args.fps, radius=args.radius,
                   options=_parse_options(args.option), progress=False if args.quiet else None,
-                  timing_n=args.timing_n, repeats=args.repeats,
+                  timing_n=args.timing_n, repeats=args.repeats, executor=args.executor, address=args.address,
+                  options_file=args.options_file, tuned_only=args.tuned_only, bootstrap=max(0, args.bootstrap),
+                  bootstrap_seed=args.bootstrap_seed,
                   command="markerbench " + " ".join(shlex.quote(a) for a in argv))
     if not args.quiet:
         _print_table(results.rows)

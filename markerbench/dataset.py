@@ -106,8 +106,12 @@ class Dataset:
         """Number of samples in ``split``; None for generators (any n can be drawn)."""
         return None
 
-    def iter_chunks(self, split: str, n: int, chunk_size: int | None = None) -> Iterator[Chunk]:
-        """Stream the first ``n`` samples of ``split`` in chunks; memory stays bounded."""
+    def iter_chunks(self, split: str, n: int, chunk_size: int | None = None, start: int = 0) -> Iterator[Chunk]:
+        """Stream samples ``start .. start+n-1`` of ``split`` in chunks; memory stays bounded.
+
+        ``start`` lets a trainer read fresh samples each epoch; sample i is the same bytes
+        whatever ``start``, ``n`` or ``chunk_size`` is asked for.
+        """
         raise NotImplementedError(f"{type(self).__name__} must implement iter_chunks()")
 
     def samples(self, split: str, n: int) -> Iterator[Sample]:

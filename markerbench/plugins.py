@@ -25,7 +25,8 @@ from .detector import MODES, Detector
 from .errors import DuplicateNameError, PluginLoadError, UsageError
 
 ENTRY_POINT_GROUP = "markerbench"
-BUILTIN_PLUGINS = ("markerbench.builtin_datasets",)
+BUILTIN_PLUGINS = ("markerbench.builtin_datasets", "markerbench.commands_compare", "markerbench.commands_sweep",
+                   "markerbench.commands_reference", "markerbench.tuning_command")
 DISABLE_AUTOLOAD_ENV = "MARKERBENCH_DISABLE_PLUGIN_AUTOLOAD"
 NAME_RE = re.compile(r"^[a-z0-9]+(-[a-z0-9]+)*$")
 

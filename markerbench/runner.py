@@ -9,6 +9,7 @@ that raises or returns garbage becomes a failed row and the run goes on.
 from __future__ import annotations
 
 import math
+import socket
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +23,7 @@ from .errors import DetectorError
 from .metrics import DEFAULT_RADIUS_PX, PatchPredictions, PatchScorer, choose_threshold
 from .predictions import PredictionWriter, cache_name, to_records
 from .timing import measure
+from .variants import row_key, variant_fields
 
 
 @dataclass
@@ -94,17 +96,28 @@ def patch_predictions(det: Detector, chunk: Chunk) -> PatchPredictions:
     return PatchPredictions(has_gt, gt, has_pred, xy, score)
 
 
+#: Where predictions come from instead of calling the detector in-process:
+#: ``source(split, n)`` yields ``(index, PatchPredictions)`` per chunk, in order
+#: (``markerbench.executors.ShardSource`` computes them as shards on an executor).
+PredictionSource = Callable[[str, int], Iterator[tuple[np.ndarray, PatchPredictions]]]
+
+
 def stream_predictions(det: Detector, dataset: Dataset, split: str, n: int, settings: RunSettings,
-                       cache: Path | None, progress: ProgressFactory) -> Iterator[PatchPredictions]:
+                       cache: Path | None, progress: ProgressFactory,
+                       source: PredictionSource | None = None) -> Iterator[PatchPredictions]:
     """Yield per-chunk predictions, writing them to ``cache`` as they go."""
     writer = PredictionWriter(cache, n) if cache is not None else None
     bar = progress(n, f"{det.name} {split}")
-    try:
+
+    def in_process() -> Iterator[tuple[np.ndarray, PatchPredictions]]:
         for chunk in dataset.iter_chunks(split, n, settings.chunk_size):
-            pred = patch_predictions(det, chunk)
+            yield chunk.index, patch_predictions(det, chunk)
+
+    try:
+        for index, pred in (in_process() if source is None else source(split, n)):
             if writer is not None:
-                writer.write(to_records(chunk.index, pred))
-            bar.update(len(chunk))
+                writer.write(to_records(index, pred))
+            bar.update(len(index))
             yield pred
     except BaseException:
         if writer is not None:
@@ -149,7 +162,32 @@ def timing_pass(det: Detector, dataset: Dataset, settings: RunSettings) -> dict[
     one = measure(single, len(images), settings.repeats)
     many = measure(batched, len(images), settings.repeats)
     return {"fps_single": one.median, "fps_single_iqr": one.iqr, "fps_batch": many.median,
-            "fps_batch_iqr": many.iqr, "batch_size": bs, "timing_images": len(images), "timing_repeats": one.repeats}
+            "fps_batch_iqr": many.iqr, "batch_size": bs, "timing_images": len(images), "timing_repeats": one.repeats,
+            "timing_where": TIMING_WHERE}
+
+
+#: Where every timing pass runs: in the process of the ``markerbench`` command, on its host
+#: (never on an executor's workers), so every FPS figure of a run comes from one place.
+TIMING_WHERE = f"in-process on {socket.gethostname()}"
+
+
+def add_timing(row: dict[str, Any], det: Detector, dataset: Dataset, settings: RunSettings) -> None:
+    """Run the timing pass for an ok row (a separate phase); a failure makes it a failed row."""
+    if row["status"] != "ok":
+        return
+    try:
+        row.update(timing_pass(det, dataset, settings))
+    except Exception as exc:
+        fail_row(row, exc)
+
+
+def fail_row(row: dict[str, Any], exc: BaseException) -> None:
+    """Turn ``row`` into a failed row carrying ``exc``'s message and traceback."""
+    for k in METRIC_KEYS:
+        row[k] = None
+    row["status"] = "failed"
+    row["error"] = f"{type(exc).__name__}: {exc}"
+    row["traceback"] = traceback.format_exc(limit=8)
 
 
 METRIC_KEYS = ("n_samples", "n_positive", "rmse_px", "rmse_axis_px", "median_err_px", "p95_err_px", "precision",
@@ -157,14 +195,21 @@ METRIC_KEYS = ("n_samples", "n_positive", "rmse_px", "rmse_axis_px", "median_err
 
 
 def evaluate(det: Detector, plugin: dict[str, str], dataset: Dataset, settings: RunSettings,
-             pred_dir: Path | None, progress: ProgressFactory = _no_progress) -> tuple[dict[str, Any], np.ndarray]:
-    """One results row (DESIGN schema plus extras) and a sample of true-positive errors."""
+             pred_dir: Path | None, progress: ProgressFactory = _no_progress,
+             source: PredictionSource | None = None) -> tuple[dict[str, Any], np.ndarray]:
+    """One results row (DESIGN schema plus extras) and a sample of true-positive errors.
+
+    With ``source`` the predictions come from it (an executor's shards) instead of calling
+    ``det`` here; thresholds and metrics are computed here in the same way either way.
+    """
     row: dict[str, Any] = {"detector": det.name, "dataset": dataset.name, "split": settings.split}
+    row.update(variant_fields(det))  # "variant", "display_name": tuned rows sit beside their defaults
     row.update({k: None for k in METRIC_KEYS})
     row.update({"status": "ok", "error": None, "plugin": plugin["name"], "plugin_version": plugin["version"],
                 "description": det.description, "options": dict(det.config), "oracle": bool(det.oracle),
                 "constant_score": bool(det.constant_score), "raw_input": bool(det.raw_input),
-                "threads": settings.threads, "radius_px": settings.radius, "tune_n": settings.tune_n})
+                "threads": settings.threads, "radius_px": settings.radius, "tune_n": settings.tune_n,
+                "accuracy_where": getattr(source, "where", "in-process")})
     errors = np.zeros(0)
     try:
         det.set_threads(settings.threads)
@@ -174,13 +219,13 @@ def evaluate(det: Detector, plugin: dict[str, str], dataset: Dataset, settings: 
             threshold = -math.inf
             row["note"] = "position-only: scored on positives only; no marker/no-marker decision"
         else:
-            tune_cache = pred_dir / cache_name(det.name, dataset.name, "tune") if pred_dir else None
+            tune_cache = pred_dir / cache_name(row_key(row), dataset.name, "tune") if pred_dir else None
             tune = concat(list(stream_predictions(det, dataset, "tune", settings.tune_n, settings, tune_cache,
-                                                  progress)))
+                                                  progress, source)))
             threshold, row["tune_f1"] = choose_threshold(tune, settings.radius)
         scorer = PatchScorer(threshold, settings.radius)
-        cache = pred_dir / cache_name(det.name, dataset.name, settings.split) if pred_dir else None
-        for pred in stream_predictions(det, dataset, settings.split, settings.n, settings, cache, progress):
+        cache = pred_dir / cache_name(row_key(row), dataset.name, settings.split) if pred_dir else None
+        for pred in stream_predictions(det, dataset, settings.split, settings.n, settings, cache, progress, source):
             scorer.update(positives_only(pred) if det.constant_score else pred)
         row.update(scorer.result())
         if det.constant_score:
@@ -191,10 +236,6 @@ def evaluate(det: Detector, plugin: dict[str, str], dataset: Dataset, settings: 
         if settings.fps:
             row.update(timing_pass(det, dataset, settings))
     except Exception as exc:  # a misbehaving detector is a failed row, never a crashed run
-        for k in METRIC_KEYS:
-            row[k] = None
-        row["status"] = "failed"
-        row["error"] = f"{type(exc).__name__}: {exc}"
-        row["traceback"] = traceback.format_exc(limit=8)
+        fail_row(row, exc)
         errors = np.zeros(0)
     return row, errors

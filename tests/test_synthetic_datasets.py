@@ -123,7 +123,7 @@ def test_bad_arguments_raise_usage_error():
 
 def test_registered_by_builtin_plugin():
     classes = builtin_datasets.register_datasets()
-    assert {c.name for c in classes} == {"synthetic-easy", "synthetic-medium"}
+    assert {"synthetic-easy", "synthetic-medium", "synthetic-hard", "synthetic-bayer"} <= {c.name for c in classes}
     assert all(c.mode == "patch" and c.version == "1" for c in classes)
 
 

@@ -26,15 +26,19 @@ def write_reports(out_dir: Path, results: dict, errors: Mapping[str, np.ndarray]
         out_dir: the run's output folder (created if missing). results.json is not written here.
         results: the results dict (the content of results.json).
         errors: per row, a 1-D float array of the Euclidean errors (px) of its true positives,
-            keyed ``f"{detector}|{dataset}"``; missing or empty for rows without any.
+            keyed ``f"{detector}|{dataset}"`` (``harris@tuned|...`` for a tuned variant); missing or
+            empty for rows without any.
 
     Returns:
         The paths written, each replaced atomically.
     """
     out_dir = Path(out_dir)
     plots = make_plots(results, errors or {})
-    written = [atomic_write_bytes(out_dir / p.filename, p.png) for p in plots]
+    from .fairness import analysis_plots
+
+    extra = analysis_plots(out_dir, results)  # error analysis, from analysis.npz if the run has one
+    written = [atomic_write_bytes(out_dir / p.filename, p.png) for p in [*plots, *extra]]
     written.append(write_results_csv(out_dir / "results.csv", results))
-    written.append(atomic_write_text(out_dir / "report.md", markdown.render(results, plots)))
-    written.append(atomic_write_text(out_dir / "report.html", html.render(results, plots)))
+    written.append(atomic_write_text(out_dir / "report.md", markdown.render(results, plots, extra)))
+    written.append(atomic_write_text(out_dir / "report.html", html.render(results, plots, extra)))
     return written

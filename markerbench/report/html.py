@@ -7,7 +7,7 @@ import html
 import re
 from typing import Any, Mapping, Sequence
 
-from . import fmt, summary
+from . import fairness, fmt, summary
 from .markdown import FAILURE_LIMIT
 from .paper import NOTES as PAPER_NOTES
 from .plots import Plot
@@ -79,7 +79,7 @@ def _figure(p: Plot) -> str:
             f"<figcaption>{esc(p.caption)}{notes}</figcaption></figure>\n")
 
 
-def render(results: Mapping[str, Any], plots: Sequence[Plot]) -> str:
+def render(results: Mapping[str, Any], plots: Sequence[Plot], analysis: Sequence[Plot] = ()) -> str:
     title = summary.title(results)
     parts = [f"<h1>{esc(title)}</h1>", "<h2>Run</h2>", _items(summary.run_items(results))]
 
@@ -100,11 +100,23 @@ def render(results: Mapping[str, Any], plots: Sequence[Plot]) -> str:
                 message = message[:FAILURE_LIMIT] + "\n… (truncated)"
             parts.append(f"<p><strong>{esc(label)}</strong></p><pre>{esc(message.rstrip())}</pre>")
 
+    if fairness.tuned_pairs(results):
+        parts += ["<h2>Default vs tuned</h2>", table(fairness.tuned_table(results))]
+    if fairness.has_intervals(results):
+        parts += ["<h2>Confidence intervals</h2>", table(fairness.ci_table(results))]
+    if results.get("comparisons"):
+        parts += ["<h2>Pairwise comparisons</h2>", table(fairness.comparisons_table(results))]
     parts += ["<h2>Detectors</h2>", table(detectors_table(results))]
     parts += ["<h2>Plots</h2>"] + [_figure(p) for p in plots]
+    if analysis:
+        parts += ["<h2>Error analysis</h2>"] + [_figure(p) for p in analysis]
 
     parts.append("<h2>Protocol notes</h2>")
     parts.append(_items(summary.protocol_items(results)) if results.get("protocol") else "<p>No protocol recorded.</p>")
+    diffs = fairness.paper_differences(results)
+    if diffs:
+        parts += ["<h3>Differences from the paper's protocol</h3>",
+                  '<ul class="notes">' + "".join(f"<li>{prose(d)}</li>" for d in diffs) + "</ul>"]
     parts += ["<h2>Environment</h2>", _items(summary.environment_items(results))]
     plugins = summary.plugin_items(results)
     if plugins:

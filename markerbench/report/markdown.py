@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 from typing import Any, Mapping, Sequence
 
-from . import fmt, summary
+from . import fairness, fmt, summary
 from .paper import NOTES as PAPER_NOTES
 from .plots import Plot
 from .tables import Table, detectors_table, extended_table, failures, table_i
@@ -67,7 +67,7 @@ def _fenced(text: str) -> str:
     return f"{fence}text\n{text.rstrip()}\n{fence}\n"
 
 
-def render(results: Mapping[str, Any], plots: Sequence[Plot]) -> str:
+def render(results: Mapping[str, Any], plots: Sequence[Plot], analysis: Sequence[Plot] = ()) -> str:
     parts = [f"# {escape(summary.title(results))}\n", "## Run\n", _items(summary.run_items(results))]
 
     parts += ["## Table I layout\n",
@@ -85,6 +85,7 @@ def render(results: Mapping[str, Any], plots: Sequence[Plot]) -> str:
         for label, message in fails:
             parts += [f"**{escape(label)}**\n", _fenced(message)]
 
+    parts += _fairness_sections(results)
     parts += ["## Detectors\n", table(detectors_table(results))]
 
     parts.append("## Plots\n")
@@ -94,8 +95,16 @@ def render(results: Mapping[str, Any], plots: Sequence[Plot]) -> str:
         parts.append(escape(p.caption) + "\n")
         parts += [escape(n) + "\n" for n in p.notes]
 
+    if analysis:
+        parts.append("## Error analysis\n")
+        for p in analysis:
+            parts += [f"### {escape(p.title)}\n", f"![{escape(p.title)}]({p.filename})\n", escape(p.caption) + "\n"]
+
     parts += ["## Protocol notes\n", _items(summary.protocol_items(results)) if results.get("protocol")
               else "No protocol recorded.\n"]
+    diffs = fairness.paper_differences(results)
+    if diffs:
+        parts += ["### Differences from the paper's protocol\n", "\n".join(f"- {escape_prose(d)}" for d in diffs) + "\n"]
 
     parts += ["## Environment\n", _items(summary.environment_items(results))]
     plugins = summary.plugin_items(results)
@@ -103,3 +112,15 @@ def render(results: Mapping[str, Any], plots: Sequence[Plot]) -> str:
         parts += ["| Plugin | Version |\n|---|---|\n"
                   + "".join(f"| {escape(n)} | {escape(v)} |\n" for n, v in plugins)]
     return "\n".join(parts)
+
+
+def _fairness_sections(results: Mapping[str, Any]) -> list[str]:
+    """Default vs tuned, intervals and pairwise comparisons (when the run has them)."""
+    parts: list[str] = []
+    if fairness.tuned_pairs(results):
+        parts += ["## Default vs tuned\n", table(fairness.tuned_table(results))]
+    if fairness.has_intervals(results):
+        parts += ["## Confidence intervals\n", table(fairness.ci_table(results))]
+    if results.get("comparisons"):
+        parts += ["## Pairwise comparisons\n", table(fairness.comparisons_table(results))]
+    return parts

@@ -34,7 +34,9 @@ class Plot:
 
 
 def error_key(row: Mapping[str, Any]) -> str:
-    return f"{row.get('detector')}|{row.get('dataset')}"
+    from ..variants import row_key
+
+    return f"{row_key(row)}|{row.get('dataset')}"
 
 
 def _label(row: Mapping[str, Any], multi: bool) -> str:

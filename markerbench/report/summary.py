@@ -66,6 +66,10 @@ _PROTOCOL_LABELS = {
     "negatives": "Negatives",
     "timing": "Timing",
     "accuracy_definition": "Accuracy",
+    "oracle_rows": "Oracle rows",
+    "threads": "Threads",
+    "tuning": "Option tuning",
+    "uncertainty": "Uncertainty",
 }
 
 
@@ -73,6 +77,8 @@ def protocol_items(results: Mapping[str, Any]) -> list[Item]:
     protocol = results.get("protocol") or {}
     items: list[Item] = []
     for key, value in protocol.items():
+        if key == "paper_differences":  # rendered as its own list
+            continue
         label = _PROTOCOL_LABELS.get(key, key)
         if key == "matching_radius_px" and fmt.number(value) is not None:
             items.append((label, f"{fmt.number(value):g} px", False))

@@ -118,8 +118,8 @@ def dataset_label(row: Mapping[str, Any]) -> str:
 
 
 def detector_label(row: Mapping[str, Any]) -> str:
-    """The detector's name with its flags (oracle, position-only)."""
-    label = str(row.get("detector"))
+    """The detector's name (with its variant: ``harris (tuned)``) and flags (oracle, position-only)."""
+    label = str(row.get("display_name") or row.get("detector"))
     if row.get("oracle"):
         label += f" {ORACLE_MARK}"
     if row.get("constant_score"):

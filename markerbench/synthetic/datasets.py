@@ -55,22 +55,32 @@ class _SyntheticPatches(Dataset):
         """The light overlay of the positives, or None."""
         return None
 
-    def iter_chunks(self, split: str, n: int, chunk_size: int | None = None) -> Iterator[Chunk]:
-        """Stream samples 0..n-1 of ``split`` in chunks of ``chunk_size`` (default 1000).
+    def iter_chunks(self, split: str, n: int, chunk_size: int | None = None, start: int = 0) -> Iterator[Chunk]:
+        """Stream samples start..start+n-1 of ``split`` in chunks of ``chunk_size`` (default 1000).
 
-        Memory holds one block and one chunk at a time.
+        Memory holds one block and one chunk at a time. Sample i is the same bytes
+        whatever ``start``, ``n`` or ``chunk_size`` (a trainer reads fresh samples per
+        epoch with ``start``).
         """
         self.check_split(split)
         count = _whole(n, 0, f"dataset {self.name}: n must be a non-negative integer, got {n!r}")
         size = _whole(DEFAULT_CHUNK if chunk_size is None else chunk_size, 1,
                       f"dataset {self.name}: chunk_size must be a positive integer, got {chunk_size!r}")
-        return self._stream(split, count, size)  # arguments checked before the first chunk
+        first = _whole(start, 0, f"dataset {self.name}: start must be a non-negative integer, got {start!r}")
+        return self._stream(split, count, size, first)  # arguments checked before the first chunk
 
-    def _stream(self, split: str, n: int, size: int) -> Iterator[Chunk]:
+    def _stream(self, split: str, n: int, size: int, first: int = 0) -> Iterator[Chunk]:
         pending: list[Chunk] = []
         held = 0
-        for start in range(0, n, BLOCK_SIZE):
-            block = self._block(split, start // BLOCK_SIZE, min(BLOCK_SIZE, n - start))
+        end = first + n
+        pos = first
+        while pos < end:
+            k = pos // BLOCK_SIZE
+            lo, hi = pos - k * BLOCK_SIZE, min(BLOCK_SIZE, end - k * BLOCK_SIZE)
+            block = self._block(split, k, hi)
+            if lo:
+                block = _slice(block, lo, hi)
+            pos = k * BLOCK_SIZE + hi
             offset = 0
             while offset < len(block):
                 take = min(size - held, len(block) - offset)
@@ -204,9 +214,11 @@ def manifest_path(cls: type[_SyntheticPatches]) -> Path:
 
 
 def write_manifests() -> list[Path]:
-    """Regenerate datasets/<name>/v<version>.json (run: python -m markerbench.synthetic.datasets)."""
+    """Regenerate datasets/<name>/v<version>.json of every synthetic dataset (run: python -m markerbench.synthetic.datasets)."""
+    from .hard_datasets import SyntheticBayer, SyntheticHard  # imports this module
+
     written = []
-    for cls in (SyntheticEasy, SyntheticMedium):
+    for cls in (SyntheticEasy, SyntheticMedium, SyntheticHard, SyntheticBayer):
         path = manifest_path(cls)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(cls().manifest(), indent=2) + "\n")

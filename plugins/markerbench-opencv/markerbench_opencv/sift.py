@@ -81,8 +81,9 @@ class Sift(Detector):
         ),
         "precise_upscale": Option(
             True, "SIFT enable_precise_upscale: OpenCV's default (False, also the notebook's) upsamples the "
-            "first octave so that every keypoint lands +0.25 px off in x and y; True maps index x to 2x",
-            type=bool, search=[True, False],
+            "first octave so that every keypoint lands +0.25 px off in x and y; True maps index x to 2x. "
+            "Not searched: False is a coordinate bug, not a trade-off",
+            type=bool,
         ),
         "position": Option(
             "vote", "how the centre is found: template-offset votes, the notebook's mean of keypoint "

@@ -55,7 +55,8 @@ def test_entry_point_module_registers_all_five():
         assert cls.description
         for key, opt in cls.options.items():
             assert isinstance(opt, markerbench.Option), key
-            assert opt.search, f"{cls.name}.{key} has no search values"
+            # Every option is tunable except switches whose non-default is a known bug.
+            assert opt.search or "Not searched" in opt.help, f"{cls.name}.{key} has no search values"
             opt.coerce(cls.name, key, opt.default)  # defaults are valid
     assert CLASSES["corner-subpix-oracle"].oracle is True
     assert "ground-truth" in CLASSES["corner-subpix-oracle"].description.lower()

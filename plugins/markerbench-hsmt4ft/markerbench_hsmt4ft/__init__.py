@@ -1,0 +1,29 @@
+"""markerbench-hsmt4ft: the HSMT4FT CNNs (Melo, Maximo, Castro 2022), trained here, served by ONNX Runtime.
+
+Registered through the ``markerbench`` entry point ``hsmt4ft = "markerbench_hsmt4ft"``.
+Inference imports only numpy and onnxruntime; ``markerbench train`` / ``export``
+(the ``train`` extra) import torch inside their handlers.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from markerbench import hookimpl
+
+__version__ = "0.1.0"
+
+
+@hookimpl
+def register_detectors() -> list[type]:
+    """One detector per ONNX file in ``models/`` (none is registered for a missing file)."""
+    from .onnx_detector import shipped_detectors
+
+    return list(shipped_detectors())
+
+
+@hookimpl
+def register_commands(subparsers: Any) -> None:
+    from .commands import add_commands
+
+    add_commands(subparsers)

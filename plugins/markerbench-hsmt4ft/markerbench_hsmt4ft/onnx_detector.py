@@ -1,0 +1,184 @@
+"""Detectors that run an exported ONNX file with ONNX Runtime (numpy + onnxruntime only).
+
+Output convention of every network here: sigmoid-normalised x, y in [0, 1] of the
+patch in pixel-EDGE units (0 = left edge of the first pixel, 1 = right edge of the
+last), so in markerbench's pixel-centre convention ``x_px = x_norm * W - 0.5`` (the
+training targets use the inverse, ``(x + 0.5) / W``). The score is the confidence P
+(a constant 1.0 for the position-only nets, which set ``constant_score``).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any, Callable, ClassVar, Sequence
+
+import numpy as np
+
+from markerbench import Detections, Detector
+
+from .catalog import PATCH, ModelSpec, base_name, manifest_path, onnx_path, spec_of
+
+DEFAULT_BATCH = 256
+BATCH_CANDIDATES = (32, 64, 128, 256, 512, 1024)
+
+
+def make_session(path: str | Path, threads: int | None = None) -> Any:
+    """An ONNX Runtime CPU session tuned for throughput: full graph optimisation,
+    ``threads`` intra-op threads (None = ONNX Runtime's default, all cores), one inter-op
+    thread, sequential execution."""
+    import onnxruntime as ort
+
+    so = ort.SessionOptions()
+    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    so.intra_op_num_threads = int(threads) if threads else 0
+    so.inter_op_num_threads = 1
+    so.log_severity_level = 3
+    return ort.InferenceSession(str(path), sess_options=so, providers=["CPUExecutionProvider"])
+
+
+def choose_batch_size(run: Callable[[np.ndarray], Any], candidates: Sequence[int] = BATCH_CANDIDATES,
+                      total: int = 8192, repeats: int = 3, shape: tuple[int, int] = (PATCH, PATCH),
+                      seed: int = 0) -> tuple[int, dict[int, float]]:
+    """Measure images/s of ``run(float32 (B,1,H,W))`` per batch size; return the best and the table.
+
+    Each candidate pushes ``total`` images through ``run`` in batches of that size,
+    after one warm-up batch; the median of ``repeats`` counts.
+    """
+    rng = np.random.default_rng(seed)
+    x = rng.random((max(candidates), 1, *shape), dtype=np.float32)
+    rates: dict[int, float] = {}
+    for bs in candidates:
+        xb = x[:bs]
+        run(xb)
+        calls = max(1, total // bs)
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                run(xb)
+            times.append(time.perf_counter() - t0)
+        rates[bs] = calls * bs / float(np.median(times))
+    best = max(rates, key=rates.get)
+    return best, rates
+
+
+def read_manifest(name: str, models_dir: Path | None = None) -> dict[str, Any]:
+    path = manifest_path(name, models_dir)
+    if not path.exists():
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+class OnnxPatchDetector(Detector):
+    """Base of the CNN detectors: a 24x24 patch model in an ONNX file.
+
+    Subclasses set ``model_path`` (and the usual Detector class attributes). The session
+    is created lazily and recreated when :meth:`set_threads` changes the thread count.
+    """
+
+    model_path: ClassVar[Path]
+    spec: ClassVar[ModelSpec]
+    batch_size: int = DEFAULT_BATCH
+    modes: ClassVar[frozenset[str]] = frozenset({"patch"})
+
+    def __init__(self, **options: Any) -> None:
+        super().__init__(**options)
+        self._session: Any = None
+        self._session_threads: int | None = None
+        self._input = "image"
+        self._output = "xyp"
+        self.batch_size = int(read_manifest(self.name, self.model_path.parent).get("batch_size") or DEFAULT_BATCH)
+
+    def set_threads(self, threads: int | None) -> None:
+        super().set_threads(threads)
+        if self._session is not None and threads != self._session_threads:
+            self._session = None  # rebuilt lazily with the new thread count
+
+    @property
+    def session(self) -> Any:
+        if self._session is None:
+            self._session = make_session(self.model_path, self.threads)
+            self._session_threads = self.threads
+            self._input = self._session.get_inputs()[0].name
+            self._output = self._session.get_outputs()[0].name
+        return self._session
+
+    def run_raw(self, x: np.ndarray) -> np.ndarray:
+        """float32 (B,1,24,24) in [0,1] -> (B, C) network outputs."""
+        out = self.session.run([self._output], {self._input: x})[0]
+        return np.asarray(out, dtype=np.float64).reshape(len(x), -1)
+
+    def detect(self, image: np.ndarray) -> Detections:
+        image = np.asarray(image)
+        if image.ndim != 2:
+            raise ValueError(f"{self.name}: expected a 2-D image, got shape {image.shape}")
+        return self.detect_batch(image[None])[0]
+
+    def detect_batch(self, images: np.ndarray | Sequence[np.ndarray]) -> list[Detections]:
+        if not isinstance(images, np.ndarray):
+            shapes = {np.shape(im) for im in images}
+            if len(shapes) != 1:
+                return [self.detect(im) for im in images]
+            images = np.stack([np.asarray(im) for im in images]) if len(images) else np.zeros((0, PATCH, PATCH), np.uint8)
+        if images.ndim != 3:
+            raise ValueError(f"{self.name}: expected a B x H x W batch, got shape {images.shape}")
+        b, h, w = images.shape
+        if b == 0:
+            return []
+        if h < PATCH or w < PATCH:
+            return [Detections.empty() for _ in range(b)]
+        if (h, w) != (PATCH, PATCH):
+            raise ValueError(f"{self.name} is a {PATCH}x{PATCH} patch model; got {h}x{w} images "
+                             f"(crop {PATCH}x{PATCH} patches around the candidates)")
+        x = images.astype(np.float32)  # a copy: the caller's images are never touched
+        x *= np.float32(1.0 / 255.0)
+        x = x.reshape(b, 1, h, w)
+        bs = max(1, int(self.batch_size))
+        out = np.concatenate([self.run_raw(x[i : i + bs]) for i in range(0, b, bs)])
+        xy = out[:, :2] * np.array([w, h], dtype=np.float64) - 0.5
+        if self.constant_score or out.shape[1] < 3:
+            score = np.ones(b)
+        else:
+            score = out[:, 2]
+        return [Detections(xy[i : i + 1], score[i : i + 1]) for i in range(b)]
+
+
+def detector_class(name: str, models_dir: Path | None = None) -> type[OnnxPatchDetector]:
+    """The Detector class serving ``models_dir/name.onnx`` (which need not exist yet)."""
+    spec = spec_of(name)
+    _, variant = base_name(name)
+    path = onnx_path(name, models_dir)
+    desc = spec.description
+    tol = spec.tolerance_px
+    if variant == "fp16":
+        desc = f"{desc} [fp16 weights]"
+    elif variant == "int8":
+        desc = f"{desc} [int8 static quantisation, calibrated on the tune split]"
+        tol = tol + 0.25  # quantisation moves positions by a few hundredths of a pixel on average, more at worst
+    attrs = {
+        "name": name,
+        "description": desc,
+        "modes": frozenset({"patch"}),
+        "raw_input": spec.raw_input,
+        "constant_score": spec.position_only,
+        "position_tolerance_px": tol,
+        "model_path": path,
+        "spec": spec,
+        "__doc__": f"{desc}. Model file: {path.name} (manifest {path.with_suffix('.json').name}).",
+        "__module__": __name__,
+    }
+    cls_name = "".join(p.capitalize() for p in name.split("-")) + "Detector"
+    return type(cls_name, (OnnxPatchDetector,), attrs)
+
+
+def shipped_detectors(models_dir: Path | None = None) -> list[type[OnnxPatchDetector]]:
+    """One class per model file present (a model not exported yet is simply absent)."""
+    from .catalog import all_names
+
+    return [detector_class(n, models_dir) for n in all_names() if onnx_path(n, models_dir).exists()]

@@ -1,0 +1,286 @@
+"""``markerbench export MODEL``: ONNX (+ fp16 / int8 variants), verified, measured, with a manifest.
+
+Steps: load ``best.pt`` from the work folder; export with ``torch.onnx.export``
+(dynamic batch; dynamic H, W for the fully convolutional stacks, whose output is then
+the (B, C, H', W') map, (B, C, 1, 1) for a 24x24 patch); check ONNX Runtime against
+torch on random and real samples (max abs difference printed, asserted < 1e-4);
+choose the batch size by measurement; optionally convert to fp16 (float32 inputs
+and outputs kept) and quantise to int8 (static, QDQ, per-channel, calibrated on the
+tune split); then evaluate every file with ``markerbench.run`` in one run beside a
+baseline (corner-subpix), so throughput ratios come from the same run; and write
+``models/NAME.onnx`` + ``models/NAME.json`` for each.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+import markerbench
+
+from ..catalog import MODELS_DIR, PATCH, SPECS, manifest_path, onnx_path
+from ..onnx_detector import choose_batch_size, detector_class, make_session
+from . import data as D
+from .models import HeatmapNet, MixedCentroid, build, macs
+from .train import DEFAULT_WORK, git_commit
+
+OPSET = 18
+MAX_DIFF = 1e-4
+
+
+class ExportWrapper(nn.Module):
+    """What the ONNX file computes: the served output only (the heatmap head is dropped)."""
+
+    def __init__(self, model: nn.Module, fully_conv: bool) -> None:
+        super().__init__()
+        self.model = model
+        self.fully_conv = fully_conv
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        if self.fully_conv:
+            return self.model.forward_map(image)
+        return self.model(image)
+
+
+def export_onnx(model: nn.Module, path: Path, fully_conv: bool, opset: int = OPSET) -> None:
+    """torch.onnx.export with a dynamic batch axis (and dynamic H, W if fully convolutional)."""
+    model.eval()
+    wrapper = ExportWrapper(model, fully_conv).eval()
+    x = torch.rand(2, 1, PATCH, PATCH)
+    batch = torch.export.Dim("batch", min=1, max=1 << 20)
+    shapes: dict[int, Any] = {0: batch}
+    if fully_conv:
+        shapes[2] = torch.export.Dim("height", min=PATCH, max=1 << 14)
+        shapes[3] = torch.export.Dim("width", min=PATCH, max=1 << 14)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    prog = torch.onnx.export(wrapper, (x,), None, input_names=["image"], output_names=["xyp"], opset_version=opset,
+                             dynamo=True, dynamic_shapes={"image": shapes}, external_data=False, optimize=True,
+                             verbose=False)
+    prog.save(str(path), external_data=False)
+
+
+def torch_reference(model: nn.Module, x: np.ndarray, fully_conv: bool) -> np.ndarray:
+    with torch.no_grad():
+        return ExportWrapper(model, fully_conv).eval()(torch.from_numpy(x)).numpy()
+
+
+def verify(model: nn.Module, path: Path, fully_conv: bool, real: np.ndarray, tol: float = MAX_DIFF) -> dict[str, float]:
+    """Max abs difference ONNX Runtime vs torch on random, real, batch-1 and (if dynamic) larger inputs."""
+    sess = make_session(path, 1)
+    rng = np.random.default_rng(0)
+    cases = {"random": rng.random((37, 1, PATCH, PATCH), dtype=np.float32), "real": real,
+             "batch1": real[:1]}
+    if fully_conv:
+        cases["frame_40x56"] = rng.random((3, 1, 40, 56), dtype=np.float32)
+    out = {}
+    for key, x in cases.items():
+        got = sess.run(None, {sess.get_inputs()[0].name: x})[0]
+        ref = torch_reference(model, x, fully_conv)
+        if got.shape != ref.shape:
+            raise AssertionError(f"{path.name} {key}: ONNX output shape {got.shape} != torch {ref.shape}")
+        out[key] = float(np.abs(got.astype(np.float64) - ref).max())
+    worst = max(out.values())
+    print(f"{path.name}: max |onnx - torch| = {worst:.2e} ({', '.join(f'{k} {v:.1e}' for k, v in out.items())})",
+          flush=True)
+    if not worst < tol:
+        raise AssertionError(f"{path.name}: ONNX differs from torch by {worst:.3e} (> {tol})")
+    return out
+
+
+def real_samples(dataset: str, n: int, split: str = "tune") -> np.ndarray:
+    ds = markerbench.get_dataset(dataset)
+    chunk = next(ds.iter_chunks(split, n, n))
+    return (np.asarray(chunk.images, dtype=np.float32) / 255.0)[:, None]
+
+
+def to_fp16(src: Path, dst: Path) -> None:
+    import onnx
+    from onnxruntime.transformers.float16 import convert_float_to_float16
+
+    m = onnx.load(str(src))
+    onnx.save(convert_float_to_float16(m, keep_io_types=True), str(dst))
+
+
+def to_int8(src: Path, dst: Path, dataset: str, calib_n: int) -> None:
+    """Static QDQ quantisation: int8 per-channel weights, uint8 activations, calibrated on tune."""
+    from onnxruntime.quantization import (CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType,
+                                          quantize_static)
+
+    class Reader(CalibrationDataReader):
+        def __init__(self) -> None:
+            x = real_samples(dataset, calib_n)
+            self.batches = iter([{"image": x[i : i + 256]} for i in range(0, len(x), 256)])
+
+        def get_next(self) -> dict[str, np.ndarray] | None:
+            return next(self.batches, None)
+
+    quantize_static(str(src), str(dst), Reader(), quant_format=QuantFormat.QDQ, per_channel=True,
+                    activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+                    calibrate_method=CalibrationMethod.MinMax)
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def contract_error(det: markerbench.Detector) -> float:
+    """Max error on the contract's clean markers (markerbench.testing.checks)."""
+    from markerbench.testing.checks import KNOWN_CENTRES, marker_images
+
+    top = np.array([d.top().xy[0] for d in det.detect_batch(marker_images())])
+    return float(np.hypot(*(top - KNOWN_CENTRES).T).max())
+
+
+def export(model_name: str, work: str | Path | None = None, models_dir: str | Path | None = None, fp16: bool = False,
+           int8: bool = False, evaluate: bool = True, eval_n: int = 32000, tune_n: int = 4000,
+           threads: int | None = None, baseline: str | None = "corner-subpix", calib_n: int = 2000,
+           eval_dataset: str | None = None) -> dict[str, dict[str, Any]]:
+    """Export ``model_name`` (and variants); return {detector name: manifest}."""
+    spec = SPECS[model_name]
+    work = Path(work) if work else DEFAULT_WORK / model_name
+    models_dir = Path(models_dir) if models_dir else MODELS_DIR
+    best = work / "best.pt"
+    if not best.exists():
+        raise FileNotFoundError(f"{best} not found: run `markerbench train {model_name}` first")
+    ck = torch.load(best, map_location="cpu", weights_only=False)
+    last = work / "last.pt"
+    run_state = torch.load(last, map_location="cpu", weights_only=False)["state"] if last.exists() else {}
+    model = build(model_name)
+    model.load_state_dict(ck["model"])
+    model.eval()
+    cfg = ck["config"]
+    dataset = cfg["dataset"]
+    fully_conv = spec.fully_conv and not isinstance(model, MixedCentroid)
+    real = real_samples(dataset, 512)
+
+    path = onnx_path(model_name, models_dir)
+    t0 = time.perf_counter()
+    export_onnx(model, path, fully_conv)
+    diffs = verify(model, path, fully_conv, real)
+    sess = make_session(path, threads)
+    name_in = sess.get_inputs()[0].name
+    bs, rates = choose_batch_size(lambda x: sess.run(None, {name_in: x}))
+    print(f"{path.name}: batch size {bs} ({', '.join(f'{k}: {v:,.0f}/s' for k, v in rates.items())})", flush=True)
+    import onnxruntime
+
+    common = {
+        "base_model": model_name, "arch": spec.arch, "outputs": spec.outputs, "position_only": spec.position_only,
+        "raw_input": spec.raw_input,
+        "convention": "outputs sigmoid x, y in [0,1] of the patch in pixel-edge units: x_px = x * W - 0.5; "
+                      "third output = confidence P",
+        "input": {"name": "image", "shape": ["batch", 1, "height" if fully_conv else PATCH,
+                                             "width" if fully_conv else PATCH],
+                  "dtype": "float32", "scale": "uint8 / 255"},
+        "output": {"name": "xyp", "shape": ["batch", spec.outputs, "h'", "w'"] if fully_conv else ["batch", spec.outputs]},
+        "dataset": {"name": dataset, "version": ck.get("dataset_version"), "seed": markerbench.get_dataset(dataset, seed=cfg.get("dataset_seed")).seed},
+        "training": {"seed": cfg["seed"], "epochs_run": run_state.get("epoch"), "best_epoch": ck.get("epoch"),
+                     "finished": run_state.get("finished"), "samples_per_epoch": cfg["samples_per_epoch"],
+                     "batch_size": cfg["batch_size"], "lr": cfg["lr"], "patience": cfg["patience"],
+                     "curriculum": cfg["curriculum"], "threads": cfg["threads"],
+                     "samples_seen": run_state.get("samples_seen", ck.get("samples_seen")),
+                     "samples_seen_at_best": ck.get("samples_seen"),
+                     "training_time_s": round(float(run_state.get("elapsed_s", ck.get("elapsed_s") or 0.0)), 1),
+                     "validation": f"first {cfg['val_n']} samples of the tune split",
+                     "transfer": ck.get("transfer")},
+        "val": ck.get("val"),
+        "git_commit_trained": ck.get("git_commit"), "git_commit_exported": git_commit(),
+        "torch_version": torch.__version__, "onnxruntime_version": onnxruntime.__version__, "opset": OPSET,
+        "macs_per_patch": macs(model), "parameters": int(sum(p.numel() for p in model.parameters())),
+    }
+    manifests: dict[str, dict[str, Any]] = {}
+    manifests[model_name] = {"name": model_name, "variant": "fp32", **common,
+                             "export": {"max_abs_diff_vs_torch": diffs, "dynamic_axes":
+                                        ["batch", "height", "width"] if fully_conv else ["batch"],
+                                        "seconds": round(time.perf_counter() - t0, 1)},
+                             "batch_size": bs, "batch_rates": {str(k): round(v) for k, v in rates.items()}}
+    variants = (["fp16"] if fp16 else []) + (["int8"] if int8 else [])
+    for v in variants:
+        vname = f"{model_name}-{v}"
+        vpath = onnx_path(vname, models_dir)
+        if v == "fp16":
+            to_fp16(path, vpath)
+        else:
+            to_int8(path, vpath, dataset, calib_n)
+        vs = make_session(vpath, 1)
+        got = vs.run(None, {vs.get_inputs()[0].name: real})[0]
+        diff = float(np.abs(got.astype(np.float64) - torch_reference(model, real, fully_conv)).max())
+        vsess = make_session(vpath, threads)
+        vbs, vrates = choose_batch_size(lambda x: vsess.run(None, {vsess.get_inputs()[0].name: x}))
+        print(f"{vpath.name}: max |{v} - torch fp32| = {diff:.2e} on real samples; batch size {vbs} "
+              f"({', '.join(f'{k}: {r:,.0f}/s' for k, r in vrates.items())})", flush=True)
+        extra = {"calibration": f"first {calib_n} samples of the {dataset} tune split, MinMax, QDQ, per-channel "
+                                "int8 weights, uint8 activations"} if v == "int8" else {
+                 "conversion": "onnxruntime.transformers.float16, float32 inputs/outputs kept"}
+        manifests[vname] = {"name": vname, "variant": v, **common, **extra,
+                            "export": {"max_abs_diff_vs_torch_fp32_real": diff},
+                            "batch_size": vbs, "batch_rates": {str(k): round(r) for k, r in vrates.items()}}
+    for name, man in manifests.items():
+        p = onnx_path(name, models_dir)
+        man["onnx_sha256"], man["onnx_bytes"] = sha256(p), p.stat().st_size
+        manifest_path(name, models_dir).write_text(json.dumps(man, indent=2) + "\n")  # batch size read by the detector
+    if evaluate:
+        evaluate_models(manifests, models_dir, eval_dataset or dataset, eval_n, tune_n, threads, baseline)
+    for name, man in manifests.items():
+        manifest_path(name, models_dir).write_text(json.dumps(man, indent=2) + "\n")
+        print(f"wrote {onnx_path(name, models_dir)} and {manifest_path(name, models_dir).name}", flush=True)
+    return manifests
+
+
+TEST_KEYS = ("n_samples", "n_positive", "rmse_px", "rmse_axis_px", "median_err_px", "p95_err_px", "precision",
+             "recall", "f1", "accuracy", "threshold", "fps_single", "fps_batch", "batch_size", "tune_f1")
+
+
+def evaluate_models(manifests: dict[str, dict[str, Any]], models_dir: Path, dataset: str, n: int, tune_n: int,
+                    threads: int | None, baseline: str | None) -> None:
+    """One ``markerbench.run`` over every exported file (+ the baseline); fills ``test_metrics``."""
+    from markerbench.plugins import get_registry
+
+    reg = get_registry()
+    if dataset not in reg.datasets:
+        for man in manifests.values():
+            man["test_metrics"] = None
+            man["test_note"] = f"dataset {dataset!r} is not registered here; evaluate later"
+        return
+    dets: list[Any] = [detector_class(name, models_dir)() for name in manifests]
+    for d in dets:
+        d.set_threads(threads)
+        manifests[d.name]["contract_markers_max_err_px"] = round(contract_error(d), 4)
+    ds_raw = bool(reg.datasets[dataset].cls.raw_input)
+    if baseline and baseline in reg.detectors and not ds_raw:
+        dets.append(reg.build_detector(baseline))
+    res = markerbench.run(detectors=dets, dataset=dataset, n=n, tune_n=tune_n, threads=threads, fps=True,
+                          progress=False)
+    rows = {r["detector"]: r for r in res.rows}
+    base = rows.get(baseline) if baseline else None
+    for name, man in manifests.items():
+        row = rows[name]
+        man["test_metrics"] = {k: row.get(k) for k in TEST_KEYS}
+        man["test_metrics"].update({"dataset": dataset, "split": "test", "threads": threads, "status": row["status"],
+                                    "error": row["error"], "note": row.get("note")})
+        same_run = {k: {"fps_single": r.get("fps_single"), "fps_batch": r.get("fps_batch"),
+                        "rmse_axis_px": r.get("rmse_axis_px")} for k, r in rows.items() if k != name}
+        man["same_run"] = same_run
+        if base and base.get("fps_single") and row.get("fps_batch"):
+            man["test_metrics"]["fps_batch_over_baseline_fps_single"] = round(row["fps_batch"] / base["fps_single"], 3)
+            man["test_metrics"]["baseline"] = baseline
+        fp32 = rows.get(man["base_model"])
+        if man["variant"] != "fp32" and fp32 and fp32.get("fps_batch") and row.get("fps_batch"):
+            man["test_metrics"]["fps_batch_over_fp32"] = round(row["fps_batch"] / fp32["fps_batch"], 3)
+        tm = man["test_metrics"]
+        print(f"{name}: rmse_axis {_fmt(tm['rmse_axis_px'])} px, F1 {_fmt(tm['f1'])}, fps_batch "
+              f"{_fmt(tm['fps_batch'], ',.0f')}, fps_single {_fmt(tm['fps_single'], ',.0f')}", flush=True)
+    if base:
+        print(f"{baseline}: rmse_axis {_fmt(base['rmse_axis_px'])} px, F1 {_fmt(base['f1'])}, fps_single "
+              f"{_fmt(base['fps_single'], ',.0f')}, fps_batch {_fmt(base['fps_batch'], ',.0f')} (same run)", flush=True)
+
+
+def _fmt(v: Any, fmt: str = ".4f") -> str:
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)

@@ -1,0 +1,385 @@
+"""``markerbench train MODEL``: Eq. 3, Adam, early stopping on a held-out split, resumable.
+
+Work folder (default ``.markerbench-cache/train/MODEL/``):
+    last.pt       checkpoint (model, optimiser, epoch, step in epoch, early-stopping
+                  state, loss log, elapsed time); written every epoch, every
+                  ``--checkpoint-minutes`` inside an epoch, and on SIGTERM / SIGINT
+    best.pt       the weights with the lowest validation loss (what export uses)
+    loss_log.csv  one row per epoch: train and validation loss, validation RMSE, ...
+    loss.png      train and validation loss per epoch (as the paper's Fig. 8)
+    summary.json  written when the run ends (early stop or last epoch)
+
+``--resume`` continues exactly where the checkpoint left off (same batches, same
+augmentations: data and augmentation randomness are functions of (seed, epoch, step)).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from ..catalog import PATCH, SPECS, ModelSpec
+from . import data as D
+from .augment import Augmenter, Curriculum
+from .loss import eq3_loss, heatmap_loss
+from .models import HeatmapNet, build, macs, transfer
+
+DEFAULT_WORK = Path(".markerbench-cache") / "train"
+# Settings a resumed run must share with the checkpoint (the rest may change, e.g. epochs).
+FIXED_ON_RESUME = ("model", "dataset", "dataset_seed", "samples_per_epoch", "batch_size", "seed", "lr",
+                   "curriculum", "heatmap_weight", "val_n")
+
+
+@dataclass
+class TrainConfig:
+    model: str
+    dataset: str | None = None
+    dataset_seed: int | None = None
+    epochs: int = 100
+    samples_per_epoch: int = 64000
+    batch_size: int = 256
+    val_n: int = 4000
+    lr: float = 1e-3
+    patience: int = 10
+    seed: int = 0
+    threads: int = 1
+    work: str | None = None
+    resume: bool = False
+    fresh: bool = False
+    init_from: str | None = None
+    curriculum: str = "auto"
+    checkpoint_minutes: float = 5.0
+    time_limit_minutes: float | None = None
+    heatmap_weight: float = 0.1
+    progress: bool = True
+    stop_after_steps: int | None = None  # for tests: behave as if killed after this many steps
+
+    def __post_init__(self) -> None:
+        if self.model not in SPECS:
+            raise ValueError(f"unknown model {self.model!r}; models: {', '.join(SPECS)}")
+        if self.dataset is None:
+            self.dataset = SPECS[self.model].dataset
+        if self.work is None:
+            self.work = str(DEFAULT_WORK / self.model)
+
+
+@dataclass
+class State:
+    epoch: int = 0
+    step: int = 0
+    train_loss_sum: float = 0.0
+    train_batches: int = 0
+    best_val: float = math.inf
+    best_epoch: int = -1
+    bad_epochs: int = 0
+    samples_seen: int = 0
+    elapsed_s: float = 0.0
+    finished: str | None = None
+    log: list[dict[str, Any]] = field(default_factory=list)
+
+
+def git_commit() -> str | None:
+    try:
+        here = Path(__file__).resolve().parent
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
+                               capture_output=True, text=True, timeout=10)
+        if out.returncode != 0:
+            return None
+        return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def _save(obj: Any, path: Path) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def resolve_init(ref: str, work_root: Path) -> Path:
+    """``--init-from``: a checkpoint file, or a model name (its ``best.pt`` under the work root)."""
+    p = Path(ref)
+    if p.is_file():
+        return p
+    if ref in SPECS:
+        cand = work_root / ref / "best.pt"
+        if cand.is_file():
+            return cand
+        raise FileNotFoundError(f"--init-from {ref}: {cand} not found; train {ref} first")
+    raise FileNotFoundError(f"--init-from {ref}: not a checkpoint file nor a model name")
+
+
+class Trainer:
+    def __init__(self, cfg: TrainConfig) -> None:
+        self.cfg = cfg
+        self.spec: ModelSpec = SPECS[cfg.model]
+        self.work = Path(cfg.work)  # type: ignore[arg-type]
+        self.positives_only = self.spec.position_only
+        self.ds = D.dataset(cfg.dataset, cfg.dataset_seed)  # type: ignore[arg-type]
+        self.curriculum = Curriculum.parse(cfg.curriculum, cfg.dataset, bool(self.ds.raw_input))  # type: ignore[arg-type]
+        if getattr(self.ds, "mode", "patch") != "patch":
+            raise ValueError(f"dataset {cfg.dataset} is a {self.ds.mode}-mode dataset; these are patch models")
+        # Raw-input models trained on a grey dataset see synthetic mosaics.
+        self.augment = Augmenter(bayer=self.spec.raw_input and not self.ds.raw_input)
+        self.linear_xy = self.spec.arch == "pos-relu"
+        self._stop = False
+
+    # -- set-up ---------------------------------------------------------------------
+    def setup(self) -> None:
+        cfg = self.cfg
+        torch.set_num_threads(max(1, int(cfg.threads)))
+        self.work.mkdir(parents=True, exist_ok=True)
+        last = self.work / "last.pt"
+        torch.manual_seed(cfg.seed)
+        self.model = build(cfg.model)
+        self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
+        self.state = State()
+        self.transfer_note: dict[str, Any] | None = None
+        if last.exists() and not cfg.fresh:
+            if not cfg.resume:
+                raise FileExistsError(f"{last} exists: pass --resume to continue it, or --fresh to start over")
+            ck = torch.load(last, map_location="cpu", weights_only=False)
+            for key in FIXED_ON_RESUME:
+                if ck["config"].get(key) != asdict(cfg).get(key):
+                    raise ValueError(f"--resume: {key}={asdict(cfg).get(key)!r} differs from the checkpoint's "
+                                     f"{ck['config'].get(key)!r}")
+            self.model.load_state_dict(ck["model"])
+            self.opt.load_state_dict(ck["optimizer"])
+            self.state = State(**ck["state"])
+            self.transfer_note = ck.get("transfer")
+            torch.set_rng_state(ck["torch_rng"])
+            if self.state.finished and self.state.epoch < cfg.epochs and self.state.finished.startswith("epochs"):
+                self.state.finished = None  # more epochs were asked for
+        elif cfg.init_from:
+            src = resolve_init(cfg.init_from, self.work.parent)
+            ck = torch.load(src, map_location="cpu", weights_only=False)
+            copied = transfer(self.model, ck["model"])
+            if not copied:
+                raise ValueError(f"--init-from {src}: no weights matched {cfg.model}")
+            self.transfer_note = {"from": str(src), "model": ck.get("config", {}).get("model"), "copied": copied}
+        self.val = D.validation_set(self.ds, cfg.val_n, self.positives_only)
+        if tuple(self.val.x.shape[-2:]) != (PATCH, PATCH):
+            raise ValueError(f"dataset {cfg.dataset} has {tuple(self.val.x.shape[-2:])} images; the HSMT4FT models "
+                             f"take {PATCH}x{PATCH} patches (train on a {PATCH}x{PATCH} patch dataset)")
+
+    # -- one step / one epoch ---------------------------------------------------------
+    def loss(self, b: D.Batch, train: bool) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        area = b.x.shape[-1] * b.x.shape[-2]
+        if train and isinstance(self.model, HeatmapNet):
+            logits, heat = self.model.logits_and_heatmap(b.x)
+            loss, parts = eq3_loss(logits, b.xy, b.p, area, self.linear_xy)
+            hl = heatmap_loss(heat, D.gaussian_heatmap(b.xy_px, tuple(b.x.shape[-2:])))
+            parts["heatmap"] = hl.detach()
+            return loss + self.cfg.heatmap_weight * hl, parts
+        return eq3_loss(self.model.logits(b.x), b.xy, b.p, area, self.linear_xy)
+
+    @torch.no_grad()
+    def validate(self) -> dict[str, float]:
+        self.model.eval()
+        tot, pos, bce, sq, npos, correct = 0.0, 0.0, 0.0, 0.0, 0, 0
+        n = len(self.val.x)
+        for s in range(0, n, 2048):
+            b = D.Batch(*(getattr(self.val, f)[s : s + 2048] for f in ("x", "xy", "p", "xy_px")))
+            logits = self.model.logits(b.x)
+            loss, parts = eq3_loss(logits, b.xy, b.p, b.x.shape[-1] * b.x.shape[-2], self.linear_xy)
+            k = len(b.x)
+            weight = int(parts["n_pos"]) if self.positives_only else k
+            tot += float(loss) * weight
+            pos += float(parts["pos"]) * weight
+            bce += float(parts["bce"]) * k
+            sq += float(parts["sq_err_px"])
+            npos += int(parts["n_pos"])
+            if logits.shape[1] >= 3:
+                correct += int(((logits[:, 2] > 0) == (b.p > 0.5)).sum())
+        denom = max(npos, 1) if self.positives_only else n
+        self.model.train()
+        return {"val_loss": tot / denom, "val_pos": pos / denom, "val_bce": bce / n,
+                "val_rmse_axis_px": math.sqrt(sq / max(npos, 1) / 2.0),
+                "val_acc": (correct / n) if not self.positives_only else float("nan")}
+
+    def checkpoint(self) -> None:
+        _save({"config": asdict(self.cfg), "model": self.model.state_dict(), "optimizer": self.opt.state_dict(),
+               "state": asdict(self.state), "torch_rng": torch.get_rng_state(), "transfer": self.transfer_note,
+               "dataset_version": self.ds.version, "torch_version": torch.__version__},
+              self.work / "last.pt")
+
+    def save_best(self, val: dict[str, float]) -> None:
+        _save({"config": asdict(self.cfg), "model": self.model.state_dict(), "epoch": self.state.epoch,
+               "val": val, "samples_seen": self.state.samples_seen, "elapsed_s": self.state.elapsed_s,
+               "dataset": self.cfg.dataset, "dataset_version": self.ds.version, "transfer": self.transfer_note,
+               "git_commit": git_commit(), "torch_version": torch.__version__}, self.work / "best.pt")
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        self._stop = True
+
+    def run(self) -> dict[str, Any]:
+        self.setup()
+        cfg, st = self.cfg, self.state
+        handlers = {}
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            try:
+                handlers[sig] = signal.signal(sig, self._on_signal)
+            except ValueError:  # not the main thread
+                pass
+        try:
+            return self._loop()
+        finally:
+            for sig, h in handlers.items():
+                signal.signal(sig, h)
+
+    def _loop(self) -> dict[str, Any]:
+        cfg, st = self.cfg, self.state
+        from tqdm import tqdm
+
+        t_session = time.perf_counter()
+        elapsed0 = st.elapsed_s
+        last_ck = time.perf_counter()
+        steps_this_session = 0
+        self.model.train()
+        if st.finished:
+            print(f"{cfg.model}: already finished ({st.finished}); nothing to do", flush=True)
+            return self.summary()
+        print(f"{cfg.model}: {sum(p.numel() for p in self.model.parameters()):,} parameters, "
+              f"{macs(self.model):,} MACs/patch; dataset {cfg.dataset} v{self.ds.version}; "
+              f"{cfg.samples_per_epoch:,} samples/epoch, batch {cfg.batch_size}, threads {cfg.threads}; "
+              f"curriculum {self.curriculum.describe()}; work {self.work}"
+              + (f"; resuming at epoch {st.epoch} step {st.step}" if st.epoch or st.step else ""), flush=True)
+        while st.epoch < cfg.epochs:
+            stage = self.curriculum.stage(st.epoch)
+            stream = D.TrainStream(self.ds, st.epoch, cfg.samples_per_epoch, cfg.batch_size, cfg.seed,
+                                   self.positives_only)
+            total = stream.batches_per_epoch()
+            bar = tqdm(total=total, initial=st.step, desc=f"{cfg.model} epoch {st.epoch} [{stage}]",
+                       disable=not cfg.progress, leave=False, file=sys.stderr, mininterval=2.0)
+            t_epoch = time.perf_counter()
+            n_epoch = 0
+            for b in stream.iterate(st.step):
+                torch.manual_seed(D.hash_seed(cfg.seed, st.epoch, st.step, 1))
+                x = self.augment(b.x, stage) if (stage != "easy" or self.augment.bayer) else b.x
+                loss, _ = self.loss(D.Batch(x, b.xy, b.p, b.xy_px), train=True)
+                self.opt.zero_grad(set_to_none=True)
+                loss.backward()
+                self.opt.step()
+                st.step += 1
+                st.train_loss_sum += float(loss.detach())
+                st.train_batches += 1
+                st.samples_seen += len(b.x)
+                n_epoch += len(b.x)
+                steps_this_session += 1
+                bar.update(1)
+                if st.step % 50 == 0:
+                    bar.set_postfix(loss=f"{st.train_loss_sum / max(st.train_batches, 1):.4f}")
+                killed = cfg.stop_after_steps is not None and steps_this_session >= cfg.stop_after_steps
+                over = (cfg.time_limit_minutes is not None
+                        and time.perf_counter() - t_session > cfg.time_limit_minutes * 60)
+                if self._stop or killed or over:
+                    st.elapsed_s = elapsed0 + time.perf_counter() - t_session
+                    self.checkpoint()
+                    bar.close()
+                    why = "signal" if self._stop else "time limit" if over else "stop_after_steps"
+                    print(f"{cfg.model}: stopped ({why}) at epoch {st.epoch} step {st.step}; "
+                          f"checkpoint {self.work / 'last.pt'}; continue with --resume", flush=True)
+                    return {"stopped": why, "epoch": st.epoch, "step": st.step}
+                if time.perf_counter() - last_ck > cfg.checkpoint_minutes * 60:
+                    st.elapsed_s = elapsed0 + time.perf_counter() - t_session
+                    self.checkpoint()
+                    last_ck = time.perf_counter()
+            bar.close()
+            rate = n_epoch / max(time.perf_counter() - t_epoch, 1e-9)
+            val = self.validate()
+            train_loss = st.train_loss_sum / max(st.train_batches, 1)
+            prev_stage = self.curriculum.stage(st.epoch - 1) if st.epoch > 0 else stage
+            if stage != prev_stage:
+                st.bad_epochs = 0  # a new curriculum stage gets a fresh patience
+            improved = val["val_loss"] < st.best_val
+            st.elapsed_s = elapsed0 + time.perf_counter() - t_session
+            if improved:
+                st.best_val, st.best_epoch, st.bad_epochs = val["val_loss"], st.epoch, 0
+            else:
+                st.bad_epochs += 1
+            row = {"epoch": st.epoch, "stage": stage, "train_loss": train_loss, **val,
+                   "samples_seen": st.samples_seen, "elapsed_s": round(st.elapsed_s, 1),
+                   "samples_per_s": round(rate, 1), "best": improved}
+            st.log.append(row)
+            print(f"{cfg.model} epoch {st.epoch:3d} [{stage}] train {train_loss:.5f} val {val['val_loss']:.5f} "
+                  f"val_rmse_axis {val['val_rmse_axis_px']:.4f} px"
+                  + (f" val_acc {val['val_acc']:.4f}" if not self.positives_only else "")
+                  + f"  {rate:,.0f} samples/s{'  *best' if improved else ''}", flush=True)
+            if improved:
+                self.save_best(val)
+            st.epoch += 1
+            st.step, st.train_loss_sum, st.train_batches = 0, 0.0, 0
+            if st.bad_epochs >= cfg.patience:
+                st.finished = f"early stop: no improvement for {cfg.patience} epochs (best epoch {st.best_epoch})"
+            elif st.epoch >= cfg.epochs:
+                st.finished = f"epochs: reached {cfg.epochs}"
+            self.checkpoint()
+            last_ck = time.perf_counter()
+            self.write_log()
+            if st.finished:
+                break
+        if not st.finished:
+            st.finished = f"epochs: reached {cfg.epochs}"
+            self.checkpoint()
+        print(f"{cfg.model}: {st.finished}; best val loss {st.best_val:.5f} at epoch {st.best_epoch}; "
+              f"{st.elapsed_s / 60:.1f} min", flush=True)
+        return self.summary()
+
+    def summary(self) -> dict[str, Any]:
+        st = self.state
+        out = {"model": self.cfg.model, "dataset": self.cfg.dataset, "dataset_version": self.ds.version,
+               "finished": st.finished, "epochs_run": st.epoch, "best_epoch": st.best_epoch, "best_val_loss": st.best_val,
+               "samples_seen": st.samples_seen, "elapsed_s": st.elapsed_s, "work": str(self.work)}
+        (self.work / "summary.json").write_text(json.dumps(out, indent=2) + "\n")
+        return out
+
+    def write_log(self) -> None:
+        rows = self.state.log
+        if not rows:
+            return
+        path = self.work / "loss_log.csv"
+        with path.open("w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+        plot_log(rows, self.work / "loss.png", self.cfg.model)
+
+
+def plot_log(rows: list[dict[str, Any]], path: Path, title: str) -> None:
+    """Train and validation loss per epoch (log scale), as the paper's Fig. 8."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    ep = [r["epoch"] for r in rows]
+    fig, ax = plt.subplots(figsize=(6, 3.6), dpi=110)
+    ax.plot(ep, [r["train_loss"] for r in rows], label="train")
+    ax.plot(ep, [r["val_loss"] for r in rows], label="validation (tune split)")
+    ax.set_yscale("log")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("loss (Eq. 3)")
+    ax.set_title(f"{title}: loss per epoch")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def train(cfg: TrainConfig) -> dict[str, Any]:
+    return Trainer(cfg).run()

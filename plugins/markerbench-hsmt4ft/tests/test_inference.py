@@ -1,0 +1,129 @@
+"""The ONNX Runtime detectors: no torch at inference, input handling, registration, manifests."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import markerbench_hsmt4ft
+from markerbench_hsmt4ft.catalog import MODELS_DIR, SPECS, all_names, base_name, spec_of
+from markerbench_hsmt4ft.onnx_detector import choose_batch_size, detector_class, shipped_detectors
+
+SHIPPED = {c.name: c for c in markerbench_hsmt4ft.register_detectors()}
+need_model = pytest.mark.skipif("hsmt4ft" not in SHIPPED, reason="models/hsmt4ft.onnx not exported yet")
+PLUGIN_ROOT = Path(__file__).resolve().parents[1]
+
+
+@need_model
+def test_inference_never_imports_torch():
+    code = (
+        "import sys, numpy as np\n"
+        f"sys.path.insert(0, {str(PLUGIN_ROOT)!r})\n"
+        "import markerbench, markerbench_hsmt4ft\n"
+        "classes = {c.name: c for c in markerbench_hsmt4ft.register_detectors()}\n"
+        "det = classes['hsmt4ft']()\n"
+        "det.set_threads(1)\n"
+        "det.detect(np.zeros((24, 24), np.uint8)); det.detect_batch(np.zeros((5, 24, 24), np.uint8))\n"
+        "markerbench.get_detector('hsmt4ft').detect(np.full((24, 24), 9, np.uint8))\n"
+        "assert 'torch' not in sys.modules, 'torch was imported at inference time'\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and "ok" in out.stdout, out.stderr
+
+
+@need_model
+def test_shapes_small_and_wrong_sizes():
+    det = SHIPPED["hsmt4ft"]()
+    assert len(det.detect(np.zeros((10, 30), np.uint8))) == 0
+    small = det.detect_batch(np.zeros((3, 8, 8), np.uint8))
+    assert len(small) == 3 and all(len(d) == 0 for d in small)
+    with pytest.raises(ValueError, match="24x24 patch model"):
+        det.detect(np.zeros((32, 32), np.uint8))
+    d = det.detect(np.zeros((24, 24), np.uint8))
+    assert d.xy.shape == (1, 2) and d.score.shape == (1,) and 0.0 <= d.score[0] <= 1.0
+    assert det.detect_batch(np.zeros((0, 24, 24), np.uint8)) == []
+
+
+@need_model
+def test_batches_are_split_and_threads_recreate_the_session():
+    det = SHIPPED["hsmt4ft"]()
+    rng = np.random.default_rng(0)
+    ims = rng.integers(0, 256, (11, 24, 24), dtype=np.uint8)
+    full = det.detect_batch(ims)
+    det.batch_size = 4
+    split = det.detect_batch(list(ims))
+    assert all(np.allclose(a.xy, b.xy, atol=1e-5) and np.allclose(a.score, b.score, atol=1e-5) for a, b in zip(full, split))
+    s1 = det.session
+    det.set_threads(1)
+    assert det.session is not s1
+    s2 = det.session
+    det.set_threads(1)
+    assert det.session is s2
+
+
+def test_missing_model_is_an_absence(tmp_path):
+    assert shipped_detectors(tmp_path) == []
+    if "hsmt4ft" in SHIPPED:
+        shutil.copy(MODELS_DIR / "hsmt4ft.onnx", tmp_path / "hsmt4ft-s2.onnx")
+        names = [c.name for c in shipped_detectors(tmp_path)]
+        assert names == ["hsmt4ft-s2"]
+
+
+def test_catalogue_names():
+    names = all_names()
+    for n in ("hsmt4ft", "hsmt4ft-wider", "hsmt4ft-pos-relu", "hsmt4ft-pos", "hsmt4ft-pos-wider", "mixed-centroid",
+              "mixed-centroid-bayer", "hsmt4ft-heatmap", "hsmt4ft-fp16", "hsmt4ft-int8", "hsmt4ft-s2"):
+        assert n in names
+    assert base_name("hsmt4ft-wider-int8") == ("hsmt4ft-wider", "int8")
+    assert spec_of("mixed-centroid-bayer").raw_input
+    cls = detector_class("hsmt4ft-pos")
+    assert cls.constant_score and cls.modes == frozenset({"patch"})
+    assert detector_class("mixed-centroid-bayer").raw_input
+
+
+def test_choose_batch_size_picks_the_fastest():
+    import time
+
+    def run(x):  # per-call overhead dominates: bigger is faster
+        time.sleep(1e-4)
+
+    best, rates = choose_batch_size(run, candidates=(8, 64), total=256, repeats=1)
+    assert best == 64 and set(rates) == {8, 64}
+
+
+@pytest.mark.parametrize("name", sorted(SHIPPED))
+def test_every_shipped_model_has_a_manifest(name):
+    man = json.loads((MODELS_DIR / f"{name}.json").read_text())
+    for key in ("dataset", "training", "batch_size", "onnx_sha256", "export"):
+        assert key in man, f"{name}.json lacks {key}"
+    assert man["dataset"]["name"] and man["training"]["seed"] is not None
+    import hashlib
+
+    assert hashlib.sha256((MODELS_DIR / f"{name}.onnx").read_bytes()).hexdigest() == man["onnx_sha256"]
+
+
+def test_train_without_torch_says_how_to_install(monkeypatch, capsys):
+    import argparse
+
+    from markerbench_hsmt4ft import commands
+
+    monkeypatch.setattr(commands, "_have_training_deps", lambda: False)
+    assert commands.cmd_train(argparse.Namespace()) == 2
+    assert commands.cmd_export(argparse.Namespace()) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[0].endswith("install the training extra: pip install -e 'plugins/markerbench-hsmt4ft[train]'")
+
+
+def test_commands_are_registered():
+    from markerbench.cli import build_parser
+
+    p = build_parser()
+    args = p.parse_args(["train", "hsmt4ft", "--epochs", "3", "--resume"])
+    assert args.handler.__name__ == "cmd_train" and args.epochs == 3 and args.resume
+    args = p.parse_args(["export", "hsmt4ft-wider", "--int8"])
+    assert args.handler.__name__ == "cmd_export" and args.int8

@@ -1,0 +1,197 @@
+"""Training-side tests (torch): shapes, loss masking, transfer, resumable training, ONNX export.
+
+Skipped cleanly without the ``train`` extra.
+"""
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("kornia")
+pytest.importorskip("onnx")
+
+from markerbench_hsmt4ft.catalog import SPECS  # noqa: E402
+from markerbench_hsmt4ft.training import models as M  # noqa: E402
+from markerbench_hsmt4ft.training.loss import eq3_loss  # noqa: E402
+
+
+@pytest.mark.parametrize("name", sorted(SPECS))
+def test_shapes(name):
+    torch.manual_seed(0)
+    m = M.build(name)
+    x = torch.rand(5, 1, 24, 24)
+    y = m(x)
+    assert y.shape == (5, SPECS[name].outputs)
+    assert m.logits(x).shape == y.shape
+    if SPECS[name].arch != "pos-relu":
+        assert float(y.min()) >= 0.0 and float(y.max()) <= 1.0
+    if SPECS[name].fully_conv:
+        assert m.forward_map(torch.rand(2, 1, 40, 56)).shape[:2] == (2, SPECS[name].outputs)
+
+
+def test_simpleconv_matches_the_paper():
+    m = M.build("hsmt4ft")
+    convs = [(c.in_channels, c.out_channels, c.kernel_size[0]) for c in m.convs]
+    assert convs == [(1, 4, 3), (4, 8, 5), (8, 16, 5), (16, 8, 5), (8, 4, 5), (4, 3, 6)]
+    assert 1.2e6 < M.macs(m) < 1.3e6  # "about 1.25 M multiply-adds per 24x24 patch"
+    w = M.build("hsmt4ft-wider")
+    assert [(c.in_channels, c.out_channels) for c in w.convs][:2] == [(1, 64), (64, 32)]
+
+
+def test_heatmap_head():
+    m = M.build("hsmt4ft-heatmap")
+    logits, heat = m.logits_and_heatmap(torch.rand(3, 1, 24, 24))
+    assert logits.shape == (3, 3) and heat.shape == (3, 24, 24)
+    from markerbench_hsmt4ft.training.data import gaussian_heatmap
+
+    g = gaussian_heatmap(torch.tensor([[11.5, 3.0], [float("nan"), float("nan")]]), (24, 24))
+    assert g.shape == (2, 24, 24) and float(g[1].abs().max()) == 0.0
+    assert abs(float(g[0, 3, 11]) - np.exp(-0.25 / 8)) < 1e-6  # pixel (11, 3) is 0.5 px from the centre
+
+
+def test_centroid_is_numerically_safe():
+    m = M.build("mixed-centroid")
+    with torch.no_grad():
+        m.conv3.bias.fill_(500.0)  # exp(500) would overflow without the max subtraction
+    y = m(torch.rand(2, 1, 24, 24))
+    assert torch.isfinite(y).all()
+
+
+def test_loss_masks_position_of_negatives():
+    logits = torch.tensor([[0.0, 0.0, 2.0], [3.0, -3.0, -2.0]])
+    xy = torch.tensor([[0.5, 0.5], [0.1, 0.9]])
+    p = torch.tensor([1.0, 0.0])
+    loss, parts = eq3_loss(logits, xy, p, 576)
+    # positive predicts exactly (0.5, 0.5); the negative's wild position must not count
+    assert float(parts["pos"]) == pytest.approx(0.0, abs=1e-7)
+    bce = torch.nn.functional.binary_cross_entropy_with_logits(torch.tensor([2.0, -2.0]), p)
+    assert float(loss) == pytest.approx(float(bce), rel=1e-6)
+    # moving the positive's target adds K * d^2 / B
+    loss2, _ = eq3_loss(logits, torch.tensor([[0.6, 0.5], [0.1, 0.9]]), p, 576)
+    assert float(loss2 - loss) == pytest.approx(576 * 0.01 / 2, rel=1e-5)
+
+
+def test_position_only_loss_averages_over_positives():
+    logits = torch.zeros(4, 2)
+    xy = torch.tensor([[0.6, 0.5], [0.5, 0.5], [0.0, 0.0], [1.0, 1.0]])
+    p = torch.tensor([1.0, 1.0, 0.0, 0.0])
+    loss, parts = eq3_loss(logits, xy, p, 576)
+    assert float(loss) == pytest.approx(576 * 0.01 / 2, rel=1e-5)
+
+
+def test_transfer_copies_weights_and_grows_the_last_layer():
+    torch.manual_seed(1)
+    src = M.build("hsmt4ft-pos")
+    dst = M.build("hsmt4ft")
+    copied = M.transfer(dst, src.state_dict())
+    assert len(copied) == 12
+    for a, b in zip(src.convs[:-1], dst.convs[:-1]):
+        assert torch.equal(a.weight, b.weight) and torch.equal(a.bias, b.bias)
+    assert torch.equal(dst.convs[-1].weight[:2], src.convs[-1].weight)
+    assert dst.convs[-1].weight.shape[0] == 3
+    hm = M.build("hsmt4ft-heatmap")
+    assert len(M.transfer(hm, src.state_dict())) == 12
+
+
+def _cfg(tmp, **kw):
+    from markerbench_hsmt4ft.training.train import TrainConfig
+
+    base = dict(model="hsmt4ft", dataset="synthetic-easy", epochs=2, samples_per_epoch=96, batch_size=16, val_n=32,
+                threads=1, work=str(tmp), progress=False, seed=3)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def _state(work):
+    ck = torch.load(work / "last.pt", weights_only=False)
+    return ck
+
+
+def _same(a, b):
+    assert a["state"]["epoch"] == b["state"]["epoch"] and a["state"]["step"] == b["state"]["step"]
+    assert a["state"]["samples_seen"] == b["state"]["samples_seen"]
+    for k in a["model"]:
+        assert torch.equal(a["model"][k], b["model"][k]), k
+    sa, sb = a["optimizer"]["state"], b["optimizer"]["state"]
+    for k in sa:
+        for f in ("exp_avg", "exp_avg_sq"):
+            assert torch.equal(sa[k][f], sb[k][f])
+    la = [(r["train_loss"], r["val_loss"]) for r in a["state"]["log"]]
+    lb = [(r["train_loss"], r["val_loss"]) for r in b["state"]["log"]]
+    assert la == lb
+
+
+def test_training_resumes_exactly(tmp_path):
+    from markerbench_hsmt4ft.training.train import train
+
+    straight, killed, epochwise = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    train(_cfg(straight))
+    # killed in the middle of epoch 0, then resumed
+    out = train(_cfg(killed, stop_after_steps=4))
+    assert out["stopped"] == "stop_after_steps"
+    assert _state(killed)["state"]["step"] == 4
+    train(_cfg(killed, resume=True))
+    _same(_state(straight), _state(killed))
+    # one epoch, then more epochs asked for
+    train(_cfg(epochwise, epochs=1))
+    train(_cfg(epochwise, resume=True))
+    _same(_state(straight), _state(epochwise))
+    assert (straight / "loss_log.csv").read_text().count("\n") == 3
+    assert (straight / "loss.png").exists() and (straight / "best.pt").exists()
+    with pytest.raises(FileExistsError):
+        train(_cfg(straight))
+    with pytest.raises(ValueError):
+        train(_cfg(straight, resume=True, batch_size=8))
+
+
+def test_init_from_a_trained_position_net(tmp_path):
+    from markerbench_hsmt4ft.training.train import Trainer
+
+    train_pos = Trainer(_cfg(tmp_path / "hsmt4ft-pos", model="hsmt4ft-pos", epochs=1))
+    train_pos.run()
+    t = Trainer(_cfg(tmp_path / "hsmt4ft", init_from="hsmt4ft-pos", epochs=1))
+    t.setup()
+    src = torch.load(tmp_path / "hsmt4ft-pos" / "best.pt", weights_only=False)["model"]
+    assert torch.equal(t.model.convs[2].weight, src["convs.2.weight"])
+    assert t.transfer_note and len(t.transfer_note["copied"]) == 12
+
+
+def test_augmentations_keep_shape_and_range():
+    from markerbench_hsmt4ft.training.augment import Augmenter, Curriculum, bayer_mosaic
+
+    c = Curriculum.parse("1,2,3", "synthetic-easy")
+    assert [c.stage(e) for e in range(5)] == ["easy", "blur", "noise", "bloom", "bloom"]
+    assert Curriculum.parse("auto", "synthetic-easy").starts is None
+    aug = Augmenter()
+    x = torch.rand(8, 1, 24, 24)
+    torch.manual_seed(0)
+    y = aug(x, "bloom")
+    assert y.shape == x.shape and float(y.min()) >= 0 and float(y.max()) <= 1
+    m = bayer_mosaic(torch.full((2, 1, 4, 4), 0.5))
+    assert m.shape == (2, 1, 4, 4) and float(m[0, 0, 0, 1]) == pytest.approx(0.5)  # green site unchanged
+
+
+@pytest.mark.parametrize("name", ["hsmt4ft", "mixed-centroid-bayer"])
+def test_export_matches_torch(tmp_path, name):
+    from markerbench_hsmt4ft.training.export import export_onnx, real_samples, verify
+
+    torch.manual_seed(0)
+    m = M.build(name).eval()
+    fully = SPECS[name].fully_conv
+    path = tmp_path / f"{name}.onnx"
+    export_onnx(m, path, fully)
+    diffs = verify(m, path, fully, real_samples("synthetic-easy", 16))  # asserts < 1e-4
+    assert max(diffs.values()) < 1e-4 and "batch1" in diffs
+    if fully:
+        assert "frame_40x56" in diffs
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(SPECS))
+def test_export_every_variant(tmp_path, name):
+    from markerbench_hsmt4ft.training.export import export_onnx, real_samples, verify
+
+    m = M.build(name).eval()
+    fully = SPECS[name].fully_conv
+    export_onnx(m, tmp_path / "m.onnx", fully)
+    verify(m, tmp_path / "m.onnx", fully, real_samples("synthetic-easy", 16))

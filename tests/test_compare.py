@@ -1,0 +1,127 @@
+"""markerbench compare: deltas, the regression gate (exit 0/1/2) and environment warnings."""
+
+from __future__ import annotations
+
+import copy
+import json
+import shutil
+
+import pytest
+
+import markerbench
+from markerbench.cli import main
+from markerbench.compare import Tolerances, compare, environment_diff
+
+
+def _run(out, fps=True):
+    return markerbench.run(detectors="shi-tomasi,harris,corner-subpix-oracle", dataset="synthetic-easy", n=200,
+                           tune_n=100, timing_n=64, repeats=3, fps=fps, out=out, progress=False,
+                           bootstrap=0)
+
+
+@pytest.fixture(scope="module")
+def base_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cmp") / "base"
+    _run(out)
+    return out
+
+
+def _edit(src, dst, fn):
+    shutil.copytree(src, dst)
+    doc = json.loads((dst / "results.json").read_text())
+    fn(doc)
+    (dst / "results.json").write_text(json.dumps(doc))
+    return dst
+
+
+def test_rerun_passes(tmp_path, base_dir, capsys):
+    _run(tmp_path / "again", fps=False)  # the same command again (no timing: FPS is not gated without it)
+    assert main(["compare", str(base_dir), str(tmp_path / "again")]) == 0
+    out = capsys.readouterr().out
+    assert "PASS" in out and "harris" in out
+
+
+@pytest.mark.parametrize("what, text", [
+    ("rmse", "rmse_px"),
+    ("f1", "f1 "),
+    ("fps", "fps_single / shi-tomasi ratio"),
+    ("failed", "failed in NEW"),
+    ("missing", "missing from NEW"),
+])
+def test_degraded_results_fail_the_gate(tmp_path, base_dir, capsys, what, text):
+    def degrade(doc):
+        row = next(r for r in doc["results"] if r["detector"] == "harris")
+        if what == "rmse":
+            row["rmse_px"] *= 1.5
+        elif what == "f1":
+            row["f1"] -= 0.05
+        elif what == "fps":
+            row["fps_single"] /= 2
+        elif what == "failed":
+            row.update(status="failed", error="RuntimeError: boom", rmse_px=None, f1=None)
+        elif what == "missing":
+            doc["results"].remove(row)
+
+    new = _edit(base_dir, tmp_path / "new", degrade)
+    md = tmp_path / "cmp.md"
+    assert main(["compare", str(base_dir), str(new), "--markdown", str(md)]) == 1
+    out = capsys.readouterr().out
+    assert "REGRESSION" in out and text in out and "FAIL" in out
+    assert "FAIL" in md.read_text() and "harris" in md.read_text()
+
+
+def test_tolerances_are_configurable_and_oracle_rows_flagged(tmp_path, base_dir):
+    def degrade(doc):
+        for r in doc["results"]:
+            r["rmse_px"] *= 1.05  # inside the default 10 %
+            r["f1"] -= 0.005
+    new = _edit(base_dir, tmp_path / "new", degrade)
+    assert main(["compare", str(base_dir), str(new)]) == 0
+    assert main(["compare", str(base_dir), str(new), "--rmse-rel", "0.01"]) == 1
+    assert main(["compare", str(base_dir), str(new), "--f1-abs", "0.001"]) == 1
+    doc = json.loads((base_dir / "results.json").read_text())
+    res = compare(doc, json.loads((new / "results.json").read_text()))
+    oracle = [r for r in res.rows if r.detector == "corner-subpix-oracle"]
+    assert oracle and oracle[0].oracle and any("oracle" in n for n in oracle[0].notes)
+
+
+def test_new_rows_are_not_regressions_and_baseline_cancels_machine_speed(base_dir):
+    doc = json.loads((base_dir / "results.json").read_text())
+    new = copy.deepcopy(doc)
+    extra = copy.deepcopy(new["results"][0])
+    extra.update(detector="hsmt4ft")
+    new["results"].append(extra)
+    for r in new["results"]:  # a machine twice as slow: every FPS halves, ratios unchanged
+        r["fps_single"] /= 2
+        r["fps_batch"] /= 2
+    res = compare(doc, new)
+    assert res.ok, res.regressions
+    assert res.added == ["hsmt4ft on synthetic-easy (test)"]
+
+
+def test_environment_difference_is_a_warning_naming_it(tmp_path, base_dir, capsys):
+    def other_machine(doc):
+        doc["environment"]["opencv"] = "4.0.0"
+        doc["environment"]["cpu"] = "Some Other CPU"
+        doc["environment"]["plugins"] = [p | {"version": "9.9"} if p["name"] == "markerbench-opencv" else p
+                                         for p in doc["environment"]["plugins"]]
+    new = _edit(base_dir, tmp_path / "new", other_machine)
+    assert main(["compare", str(base_dir), str(new)]) == 0
+    err = capsys.readouterr().err
+    assert "environments differ" in err and "opencv" in err and "cpu" in err and "markerbench-opencv" in err
+    assert environment_diff({"numpy": "1"}, {"numpy": "1"}) == []
+
+
+def test_missing_folder_is_usage_error(tmp_path, base_dir, capsys):
+    assert main(["compare", str(base_dir), str(tmp_path / "nope")]) == 2
+    assert "no such run folder" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert main(["compare", str(tmp_path / "empty"), str(base_dir)]) == 2
+
+
+def test_allow_missing(tmp_path, base_dir):
+    new = _edit(base_dir, tmp_path / "new", lambda d: d["results"].pop())
+    assert main(["compare", str(base_dir), str(new), "--allow-missing"]) == 0
+    res = compare(json.loads((base_dir / "results.json").read_text()),
+                  json.loads((new / "results.json").read_text()), Tolerances(allow_missing=True))
+    assert res.missing and any("missing" in w for w in res.warnings)
