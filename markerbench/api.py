@@ -27,18 +27,24 @@ DEFAULT_N = 32000
 DEFAULT_TUNE_N = 4000
 
 
+def _shape_ok(needs: tuple[int, int] | None, has: tuple[int, int] | None) -> bool:
+    return needs is None or has is None or tuple(needs) == tuple(has)
+
+
 def resolve_detectors(spec: str | Sequence[str | Detector] | None, registry: Registry, mode: str,
                       options: Mapping[str, Mapping[str, Any]] | None = None,
-                      raw_input: bool = False) -> list[Detector]:
+                      raw_input: bool = False, image_shape: tuple[int, int] | None = None) -> list[Detector]:
     """Detector instances for a spec: None/'all', 'a,b', or a list of names or instances.
 
-    'all' means every detector for the dataset's mode and input kind (grey or raw Bayer).
+    'all' means every detector for the dataset's mode, input kind (grey or raw Bayer) and
+    image size (fixed-size patch models only where the size matches).
     """
     options = dict(options or {})
     if spec is None or spec == "all" or spec == ["all"]:
         names: list[str | Detector] = [n for n in sorted(registry.detectors)
                                        if mode in registry.detectors[n].cls.modes
-                                       and registry.detectors[n].cls.raw_input == raw_input]
+                                       and registry.detectors[n].cls.raw_input == raw_input
+                                       and _shape_ok(registry.detectors[n].cls.input_shape, image_shape)]
     elif isinstance(spec, str):
         names = [s.strip() for s in spec.split(",") if s.strip()]
     else:
@@ -53,6 +59,9 @@ def resolve_detectors(spec: str | Sequence[str | Detector] | None, registry: Reg
         entry = registry.detector_entry(item)
         if mode not in entry.cls.modes:
             raise UsageError(f"detector {item!r} does not support {mode} mode (it supports {sorted(entry.cls.modes)})")
+        if not _shape_ok(entry.cls.input_shape, image_shape):
+            raise UsageError(f"detector {item!r} takes {entry.cls.input_shape[0]}x{entry.cls.input_shape[1]} images; "
+                             f"the dataset's are {image_shape[0]}x{image_shape[1]}")
         out.append(entry.cls(**options.pop(item, {})))
     if options:
         raise UsageError(f"options given for detectors not in the run: {', '.join(sorted(options))}")
@@ -137,7 +146,8 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
     if ds.mode != "patch":
         raise UsageError(f"dataset {dataset!r} is a {ds.mode}-mode dataset; this version of markerbench "
                          "evaluates patch-mode datasets only")
-    dets = resolve_detectors(detectors, registry, ds.mode, options, raw_input=bool(ds.raw_input))
+    dets = resolve_detectors(detectors, registry, ds.mode, options, raw_input=bool(ds.raw_input),
+                             image_shape=ds.image_shape)
     dets, tuned_info = with_tuned(dets, options_file, registry, ds, tuned_only)
     out_path = Path(out) if out is not None else None
     if out_path is not None:

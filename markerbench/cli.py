@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from . import __version__
+from .argtypes import positive_int as _positive_int
 from .api import DEFAULT_N, DEFAULT_TUNE_N
 from .errors import MarkerbenchError, UsageError
 
@@ -25,16 +26,6 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # argparse exits 2 already; keep it one line
         self.print_usage(sys.stderr)
         self.exit(EXIT_USAGE, f"markerbench: error: {message}\n")
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
 
 
 def _parse_options(items: Sequence[str]) -> dict[str, dict[str, str]]:

@@ -90,6 +90,8 @@ class Dataset:
     options: ClassVar[Mapping[str, Option]] = {}
     default_seed: ClassVar[int] = 0
     raw_input: ClassVar[bool] = False
+    #: (H, W) shared by every image, or None when sizes vary (frames, user folders).
+    image_shape: tuple[int, int] | None = None
 
     def __init__(self, seed: int | None = None, **options: Any) -> None:
         self.seed = self.default_seed if seed is None else int(seed)

@@ -102,6 +102,8 @@ class Detector:
     modes: ClassVar[frozenset[str]] = frozenset({"patch"})
     options: ClassVar[Mapping[str, Option]] = {}
     raw_input: ClassVar[bool] = False
+    #: (H, W) the detector requires (fixed-size patch models), or None for any size.
+    input_shape: ClassVar[tuple[int, int] | None] = None
     oracle: ClassVar[bool] = False
     constant_score: ClassVar[bool] = False
     position_tolerance_px: ClassVar[float] = 1.0

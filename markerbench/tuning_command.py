@@ -11,17 +11,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from .argtypes import positive_int as _positive_int
 from .hookspecs import hookimpl
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
 
 
 @hookimpl

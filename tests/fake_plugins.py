@@ -120,3 +120,16 @@ class BadNamePlugin:
 
         return [Bad]
 
+
+
+class Needs24(BrightestPixel):
+    """A fixed-size patch model: only 24x24 images."""
+
+    name = "needs-24"
+    input_shape = (24, 24)
+
+
+class Only24Plugin:
+    @hookimpl
+    def register_detectors(self):
+        return [Needs24]

@@ -112,3 +112,19 @@ def test_position_only_detectors_are_scored_on_positives_only(registry, tmp_path
     assert row["f1"] is None and row["accuracy"] is None and row["precision"] is None and "position-only" in row["note"]
     again = rescore(tmp_path / "out").rows[0]
     assert again["rmse_px"] == 0.0 and again["f1"] is None
+
+
+def test_fixed_size_detectors_are_matched_to_the_dataset_image_size(tmp_path):
+    import fake_plugins
+    from markerbench.api import resolve_detectors
+    from markerbench.plugins import build_registry
+
+    reg = build_registry(extra_plugins=[fake_plugins.GoodPlugin(), fake_plugins.Only24Plugin()])
+    dots = reg.build_dataset("dots")  # 16x16 images, but no declared size: anything goes
+    assert "needs-24" in [d.name for d in resolve_detectors("all", reg, "patch", image_shape=dots.image_shape)]
+    easy = reg.build_dataset("synthetic-easy")
+    assert easy.image_shape == (24, 24)
+    assert "needs-24" in [d.name for d in resolve_detectors("all", reg, "patch", image_shape=(24, 24))]
+    assert "needs-24" not in [d.name for d in resolve_detectors("all", reg, "patch", image_shape=(64, 64))]
+    with pytest.raises(UsageError, match="takes 24x24 images; the dataset's are 64x64"):
+        resolve_detectors("needs-24", reg, "patch", image_shape=(64, 64))

@@ -47,6 +47,10 @@ class _SyntheticPatches(Dataset):
     shape: ClassVar[tuple[int, int]] = dist.PATCH
     distribution: ClassVar[dict[str, Any]] = {}
 
+    @property
+    def image_shape(self) -> tuple[int, int]:
+        return tuple(self.shape)  # type: ignore[return-value]
+
     @staticmethod
     def sample_markers(rng: np.random.Generator, n: int) -> tuple[MarkerParams, dict[str, np.ndarray]]:
         raise NotImplementedError

@@ -36,6 +36,9 @@ def make_session(path: str | Path, threads: int | None = None) -> Any:
     so.intra_op_num_threads = int(threads) if threads else 0
     so.inter_op_num_threads = 1
     so.log_severity_level = 3
+    # Idle intra-op threads would otherwise spin for tens of ms after each run and slow
+    # whatever is timed next (seen here: the next detector 2-3x slower).
+    so.add_session_config_entry("session.intra_op.allow_spinning", "0")
     return ort.InferenceSession(str(path), sess_options=so, providers=["CPUExecutionProvider"])
 
 
@@ -86,6 +89,7 @@ class OnnxPatchDetector(Detector):
     spec: ClassVar[ModelSpec]
     batch_size: int = DEFAULT_BATCH
     modes: ClassVar[frozenset[str]] = frozenset({"patch"})
+    input_shape: ClassVar[tuple[int, int] | None] = (PATCH, PATCH)
 
     def __init__(self, **options: Any) -> None:
         super().__init__(**options)
