@@ -140,11 +140,9 @@ def concat(preds: list[PatchPredictions]) -> PatchPredictions:
                               for f in ("has_gt", "gt_xy", "has_pred", "pred_xy", "score")))
 
 
-def timing_pass(det: Detector, dataset: Dataset, settings: RunSettings) -> dict[str, Any]:
-    """fps_single through detect(), fps_batch through detect_batch(), on test images."""
-    chunk = next(dataset.iter_chunks(settings.split, settings.timing_n, settings.timing_n))
-    images = chunk.images
-    hints = oracle_hints(chunk) if det.oracle else None
+def timed_calls(det: Detector, images: Any, hints: np.ndarray | None,
+                batch_size: int) -> tuple[Callable[[], None], Callable[[], None]]:
+    """The two timed workloads on ``images``: one ``detect`` per image, and batches."""
     if det.oracle:
         def single() -> None:
             for im, h in zip(images, hints):
@@ -153,12 +151,22 @@ def timing_pass(det: Detector, dataset: Dataset, settings: RunSettings) -> dict[
         def single() -> None:
             for im in images:
                 det.detect(im)
-    bs = int(getattr(det, "batch_size", None) or settings.batch_size)
 
     def batched() -> None:
-        for start in range(0, len(images), bs):
-            call_detector(det, images[start : start + bs], None if hints is None else hints[start : start + bs])
+        for start in range(0, len(images), batch_size):
+            call_detector(det, images[start : start + batch_size],
+                          None if hints is None else hints[start : start + batch_size])
 
+    return single, batched
+
+
+def timing_pass(det: Detector, dataset: Dataset, settings: RunSettings) -> dict[str, Any]:
+    """fps_single through detect(), fps_batch through detect_batch(), on test images."""
+    chunk = next(dataset.iter_chunks(settings.split, settings.timing_n, settings.timing_n))
+    images = chunk.images
+    hints = oracle_hints(chunk) if det.oracle else None
+    bs = int(getattr(det, "batch_size", None) or settings.batch_size)
+    single, batched = timed_calls(det, images, hints, bs)
     one = measure(single, len(images), settings.repeats)
     many = measure(batched, len(images), settings.repeats)
     return {"fps_single": one.median, "fps_single_iqr": one.iqr, "fps_batch": many.median,

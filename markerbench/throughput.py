@@ -23,7 +23,7 @@ import numpy as np
 
 from .dataset import Dataset
 from .detector import Detector
-from .runner import TIMING_WHERE, RunSettings, call_detector, fail_row, oracle_hints
+from .runner import TIMING_WHERE, RunSettings, call_detector, fail_row, oracle_hints, timed_calls
 
 DEFAULT_ROUNDS = 11
 #: Before each detector's timed calls in a round: wait until the process's other threads
@@ -33,18 +33,7 @@ SETTLE_S = 0.05
 
 
 def _calls(det: Detector, images: np.ndarray, hints: np.ndarray | None, bs: int) -> tuple[Callable[[], None], ...]:
-    if det.oracle:
-        def single() -> None:
-            for im, h in zip(images, hints):
-                det.detect_with_hint(im, h)  # type: ignore[attr-defined]
-    else:
-        def single() -> None:
-            for im in images:
-                det.detect(im)
-
-    def batched() -> None:
-        for start in range(0, len(images), bs):
-            call_detector(det, images[start : start + bs], None if hints is None else hints[start : start + bs])
+    single, batched = timed_calls(det, images, hints, bs)
 
     def settle() -> None:  # untimed: wait for other threads to go idle, then own work for SETTLE_S
         _quiet()

@@ -218,10 +218,6 @@ def test_registered_by_builtin_plugin():
 
 @pytest.mark.parametrize("cls", CLASSES)
 def test_start_offset_crossing_a_block(cls):
-    import inspect
-
-    if "start" not in inspect.signature(cls.iter_chunks).parameters:
-        pytest.skip("iter_chunks has no start offset")
     ds = cls()
     ref = np.concatenate([c.images for c in ds.iter_chunks("train", 1004)])[995:]
     got = list(ds.iter_chunks("train", 9, 4, start=995))
