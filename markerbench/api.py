@@ -11,6 +11,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from . import __version__, environment
+from .dataset import Dataset
 from .detector import Detector
 from .errors import UsageError
 from .metrics import DEFAULT_RADIUS_PX, PatchScorer, choose_threshold
@@ -20,11 +21,15 @@ from . import fairness
 from .results import Results, ensure_writable
 from .tuning import with_tuned
 from .variants import row_key
+from .frame_runner import evaluate_frames
 from .runner import TIMING_WHERE, RunSettings, concat, evaluate, positives_only
 
 DEFAULT_DATASET = "synthetic-easy"
 DEFAULT_N = 32000
 DEFAULT_TUNE_N = 4000
+# Frame datasets: whole images with many markers each, so far fewer samples.
+DEFAULT_FRAME_N = 200
+DEFAULT_FRAME_TUNE_N = 50
 
 
 def _shape_ok(needs: tuple[int, int] | None, has: tuple[int, int] | None) -> bool:
@@ -105,7 +110,7 @@ def _progress_factory(enabled: bool | None):
 
 
 def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = DEFAULT_DATASET, split: str = "test",
-        n: int = DEFAULT_N, tune_n: int = DEFAULT_TUNE_N, seed: int | None = None, out: str | Path | None = None,
+        n: int | None = None, tune_n: int | None = None, seed: int | None = None, out: str | Path | None = None,
         threads: int | None = None, fps: bool = True, radius: float = DEFAULT_RADIUS_PX,
         options: Mapping[str, Mapping[str, Any]] | None = None, progress: bool | None = None,
         timing_n: int = 512, repeats: int = 5, chunk_size: int = 1000, registry: Registry | None = None,
@@ -117,8 +122,10 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
     Args:
         detectors: None or "all" (every detector for the dataset's mode), "a,b", or a list
             of names / Detector instances.
-        dataset: a registered dataset name. n: samples of ``split`` (patch datasets: half
-            positives). tune_n: samples of the tune split used to choose each threshold.
+        dataset: a registered dataset name (or ``folder:PATH`` / ``video:PATH``).
+        n: samples of ``split`` (patch datasets: half positives; default 32,000; frame
+            datasets: frames, default 200, at most the split's size for fixed datasets).
+        tune_n: samples of the tune split used to choose each threshold (4,000; frames: 50).
         seed: dataset seed (None = the standard seed). threads: thread budget given to
             OpenCV and the detectors. fps: run the timing pass. options: per-detector
             keyword options, ``{"harris": {"k": 0.05}}``.
@@ -133,6 +140,8 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
     registry = registry or get_registry()
     for name, value in (("n", n), ("tune_n", tune_n), ("timing_n", timing_n), ("repeats", repeats),
                         ("chunk_size", chunk_size)):
+        if value is None and name in ("n", "tune_n"):
+            continue
         if not isinstance(value, (int, np.integer)) or value < 1:
             raise UsageError(f"{name} must be a positive integer, got {value!r}")
     if threads is not None and threads < 1:
@@ -143,9 +152,7 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
     ds.check_split(split)
     if split == "tune":
         raise UsageError("evaluating on the tune split would choose and test thresholds on the same data")
-    if ds.mode != "patch":
-        raise UsageError(f"dataset {dataset!r} is a {ds.mode}-mode dataset; this version of markerbench "
-                         "evaluates patch-mode datasets only")
+    n, tune_n = default_sizes(ds, split, n, tune_n)
     dets = resolve_detectors(detectors, registry, ds.mode, options, raw_input=bool(ds.raw_input),
                              image_shape=ds.image_shape)
     dets, tuned_info = with_tuned(dets, options_file, registry, ds, tuned_only)
@@ -170,9 +177,15 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         if ex.name == "local":
             rows, errors = [], {}
             for det in dets:
-                row, err = evaluate(det, _plugin_of(registry, det), ds, settings, pred_dir, make_bar)
+                if ds.mode == "frame":
+                    row, err = evaluate_frames(det, _plugin_of(registry, det), ds, settings, make_bar)
+                else:
+                    row, err = evaluate(det, _plugin_of(registry, det), ds, settings, pred_dir, make_bar)
                 rows.append(row)
                 errors[f"{row_key(row)}|{ds.name}"] = err
+        elif ds.mode == "frame":
+            raise UsageError(f"dataset {ds.name!r} is a frame-mode dataset; executors shard patch datasets only "
+                             "(run it locally)")
         else:
             rows, errors = run_sharded(ex, dets, [_plugin_of(registry, det) for det in dets], ds, settings,
                                        pred_dir, make_bar)
@@ -195,11 +208,34 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
     }
     if tuned_info:
         doc["config"]["options_file"] = tuned_info
-    fairness.finish(doc, out_path, ds, bootstrap, bootstrap_seed)  # intervals, error analysis, protocol notes
+    if ds.mode == "frame":
+        # Intervals and error analysis resample the patch predictions cache; frame rows
+        # carry average precision and a PR curve instead.
+        doc["bootstrap"] = {"resamples": 0, "skipped": "frame mode: no bootstrap intervals yet"}
+        doc["protocol"].update(fairness.extra_protocol_notes(doc))
+    else:
+        fairness.finish(doc, out_path, ds, bootstrap, bootstrap_seed)  # intervals, error analysis, protocol notes
     results = Results(doc, errors)
     if out_path is not None:
         results.write(out_path)
     return results
+
+
+def default_sizes(ds: Dataset, split: str, n: int | None, tune_n: int | None) -> tuple[int, int]:
+    """``n`` and ``tune_n`` defaulted by the dataset's mode and capped at a fixed split's size."""
+    frame = ds.mode == "frame"
+    n = int(n if n is not None else (DEFAULT_FRAME_N if frame else DEFAULT_N))
+    tune_n = int(tune_n if tune_n is not None else (DEFAULT_FRAME_TUNE_N if frame else DEFAULT_TUNE_N))
+    size, tune_size = ds.size(split), ds.size("tune")
+    if size is not None:
+        if size == 0:
+            raise UsageError(f"dataset {ds.name!r}: the {split} split is empty")
+        n = min(n, size)
+    if tune_size is not None:
+        if tune_size == 0:
+            raise UsageError(f"dataset {ds.name!r}: the tune split is empty, so no threshold can be chosen")
+        tune_n = min(tune_n, tune_size)
+    return n, tune_n
 
 
 def _plugin_list(registry: Registry) -> list[dict[str, str]]:
@@ -231,6 +267,9 @@ def rescore(out: str | Path, radius: float | None = None) -> Results:
     for row in old.rows:
         if row["status"] != "ok":
             continue
+        if row.get("mode") == "frame":
+            raise UsageError(f"{out}: frame-mode runs keep no predictions cache yet; rerun `markerbench run` "
+                             "with the new --radius instead")
         tune_path = out / "predictions" / cache_name(row_key(row), row["dataset"], "tune")
         test_path = out / "predictions" / cache_name(row_key(row), row["dataset"], row["split"])
         position_only = bool(row.get("constant_score"))

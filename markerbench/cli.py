@@ -15,7 +15,7 @@ from typing import Any, Sequence
 
 from . import __version__
 from .argtypes import positive_int as _positive_int
-from .api import DEFAULT_N, DEFAULT_TUNE_N
+from .api import DEFAULT_FRAME_N, DEFAULT_FRAME_TUNE_N, DEFAULT_N, DEFAULT_TUNE_N
 from .errors import MarkerbenchError, UsageError
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -53,10 +53,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated names, or 'all' (default: every built-in patch detector)")
     r.add_argument("--dataset", default="synthetic-easy", help="dataset name (default: synthetic-easy)")
     r.add_argument("--split", default="test", choices=["train", "test"], help="split to evaluate (default: test)")
-    r.add_argument("--n", type=_positive_int, default=DEFAULT_N,
-                   help=f"samples of the split; half have a marker (default {DEFAULT_N:,}: the paper's 16,000 + 16,000)")
-    r.add_argument("--tune-n", type=_positive_int, default=DEFAULT_TUNE_N,
-                   help=f"tune-split samples used to choose each threshold (default {DEFAULT_TUNE_N:,})")
+    r.add_argument("--n", type=_positive_int, default=None,
+                   help=f"samples of the split: patch datasets, half with a marker (default {DEFAULT_N:,}: the paper's "
+                        f"16,000 + 16,000); frame datasets, frames (default {DEFAULT_FRAME_N}, at most the split)")
+    r.add_argument("--tune-n", type=_positive_int, default=None,
+                   help=f"tune-split samples used to choose each threshold (default {DEFAULT_TUNE_N:,}; "
+                        f"frames: {DEFAULT_FRAME_TUNE_N})")
     r.add_argument("--seed", type=int, default=None, help="dataset seed (default: the standard seed)")
     r.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default: {DEFAULT_OUT})")
     r.add_argument("--threads", type=_positive_int, default=None, help="thread budget for OpenCV and detectors")

@@ -48,10 +48,15 @@ def choose_threshold(pred: PatchPredictions, radius: float = DEFAULT_RADIUS_PX) 
     best candidate and the next lower score, so it does not sit on a tune sample. With
     no candidate at all it is +inf (nothing is ever called positive).
     """
-    hit = pred.hits(radius)
-    n_pos = int(pred.has_gt.sum())
-    s = pred.score[pred.has_pred]
-    h = hit[pred.has_pred]
+    return best_f1_threshold(pred.score[pred.has_pred], pred.hits(radius)[pred.has_pred], int(pred.has_gt.sum()))
+
+
+def best_f1_threshold(score: np.ndarray, hit: np.ndarray, n_pos: int) -> tuple[float, float]:
+    """The F1-maximising threshold over candidates (``score``, ``hit``) with ``n_pos`` truths.
+
+    Shared by patch mode (one top candidate per sample) and frame mode (every detection).
+    """
+    s, h = np.asarray(score, dtype=np.float64), np.asarray(hit, dtype=bool)
     if s.size == 0:
         return math.inf, 0.0
     order = np.argsort(-s, kind="stable")

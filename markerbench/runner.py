@@ -202,6 +202,20 @@ METRIC_KEYS = ("n_samples", "n_positive", "rmse_px", "rmse_axis_px", "median_err
                "recall", "f1", "accuracy", "threshold", "fps_single", "fps_batch")
 
 
+def base_row(det: Detector, plugin: dict[str, str], dataset: Dataset, settings: RunSettings,
+             where: str = "in-process") -> dict[str, Any]:
+    """A results row before any metric: who, on what, how (metrics None, status ok)."""
+    row: dict[str, Any] = {"detector": det.name, "dataset": dataset.name, "split": settings.split}
+    row.update(variant_fields(det))  # "variant", "display_name": tuned rows sit beside their defaults
+    row.update({k: None for k in METRIC_KEYS})
+    row.update({"status": "ok", "error": None, "plugin": plugin["name"], "plugin_version": plugin["version"],
+                "description": det.description, "options": dict(det.config), "oracle": bool(det.oracle),
+                "constant_score": bool(det.constant_score), "raw_input": bool(det.raw_input),
+                "threads": settings.threads, "radius_px": settings.radius, "tune_n": settings.tune_n,
+                "accuracy_where": where})
+    return row
+
+
 def evaluate(det: Detector, plugin: dict[str, str], dataset: Dataset, settings: RunSettings,
              pred_dir: Path | None, progress: ProgressFactory = _no_progress,
              source: PredictionSource | None = None) -> tuple[dict[str, Any], np.ndarray]:
@@ -210,14 +224,7 @@ def evaluate(det: Detector, plugin: dict[str, str], dataset: Dataset, settings: 
     With ``source`` the predictions come from it (an executor's shards) instead of calling
     ``det`` here; thresholds and metrics are computed here in the same way either way.
     """
-    row: dict[str, Any] = {"detector": det.name, "dataset": dataset.name, "split": settings.split}
-    row.update(variant_fields(det))  # "variant", "display_name": tuned rows sit beside their defaults
-    row.update({k: None for k in METRIC_KEYS})
-    row.update({"status": "ok", "error": None, "plugin": plugin["name"], "plugin_version": plugin["version"],
-                "description": det.description, "options": dict(det.config), "oracle": bool(det.oracle),
-                "constant_score": bool(det.constant_score), "raw_input": bool(det.raw_input),
-                "threads": settings.threads, "radius_px": settings.radius, "tune_n": settings.tune_n,
-                "accuracy_where": getattr(source, "where", "in-process")})
+    row = base_row(det, plugin, dataset, settings, getattr(source, "where", "in-process"))
     errors = np.zeros(0)
     try:
         det.set_threads(settings.threads)

@@ -11,7 +11,7 @@ from . import fairness, fmt, summary
 from .markdown import FAILURE_LIMIT
 from .paper import NOTES as PAPER_NOTES
 from .plots import Plot
-from .tables import Table, detectors_table, extended_table, failures, table_i
+from .tables import Table, detectors_table, extended_table, failures, frame_table, is_frame_run, table_i
 
 CSS = """
 body { font-family: -apple-system, "Segoe UI", Helvetica, Arial, sans-serif; margin: 2em auto;
@@ -83,11 +83,14 @@ def render(results: Mapping[str, Any], plots: Sequence[Plot], analysis: Sequence
     title = summary.title(results)
     parts = [f"<h1>{esc(title)}</h1>", "<h2>Run</h2>", _items(summary.run_items(results))]
 
-    parts += ["<h2>Table I layout</h2>",
-              "<p>Per-axis RMSE as in the paper's Table I, with the paper's values beside ours "
-              "where a detector reproduces a paper row.</p>", table(table_i(results))]
-    parts += ["<h3>Paper comparison notes</h3>",
-              '<ul class="notes">' + "".join(f"<li>{prose(n)}</li>" for n in PAPER_NOTES) + "</ul>"]
+    if is_frame_run(results):
+        parts += ["<h2>Frame-mode results</h2>", table(frame_table(results))]
+    else:
+        parts += ["<h2>Table I layout</h2>",
+                  "<p>Per-axis RMSE as in the paper's Table I, with the paper's values beside ours "
+                  "where a detector reproduces a paper row.</p>", table(table_i(results))]
+        parts += ["<h3>Paper comparison notes</h3>",
+                  '<ul class="notes">' + "".join(f"<li>{prose(n)}</li>" for n in PAPER_NOTES) + "</ul>"]
 
     parts += ["<h2>All metrics</h2>",
               "<p>RMSE here is Euclidean (rmse_px = √2 × per-axis); FPS are the median of repeats "

@@ -8,7 +8,7 @@ from typing import Any, Mapping, Sequence
 from . import fairness, fmt, summary
 from .paper import NOTES as PAPER_NOTES
 from .plots import Plot
-from .tables import Table, detectors_table, extended_table, failures, table_i
+from .tables import Table, detectors_table, extended_table, failures, frame_table, is_frame_run, table_i
 
 _SPECIAL = re.compile(r"([\\`*_\[\]<>|])")
 FAILURE_LIMIT = 2000
@@ -70,10 +70,13 @@ def _fenced(text: str) -> str:
 def render(results: Mapping[str, Any], plots: Sequence[Plot], analysis: Sequence[Plot] = ()) -> str:
     parts = [f"# {escape(summary.title(results))}\n", "## Run\n", _items(summary.run_items(results))]
 
-    parts += ["## Table I layout\n",
-              "Per-axis RMSE as in the paper's Table I, with the paper's values beside ours "
-              "where a detector reproduces a paper row.\n", table(table_i(results))]
-    parts += ["### Paper comparison notes\n", "\n".join(f"- {escape_prose(n)}" for n in PAPER_NOTES) + "\n"]
+    if is_frame_run(results):
+        parts += ["## Frame-mode results\n", table(frame_table(results))]
+    else:
+        parts += ["## Table I layout\n",
+                  "Per-axis RMSE as in the paper's Table I, with the paper's values beside ours "
+                  "where a detector reproduces a paper row.\n", table(table_i(results))]
+        parts += ["### Paper comparison notes\n", "\n".join(f"- {escape_prose(n)}" for n in PAPER_NOTES) + "\n"]
 
     parts += ["## All metrics\n",
               "RMSE here is Euclidean (rmse_px = √2 × per-axis); FPS are the median of repeats "

@@ -152,6 +152,39 @@ def accuracy_vs_throughput(results: Mapping[str, Any]) -> Plot:
                 "are oracle variants. FPS measured on this machine only.", png, notes)
 
 
+def pr_curves(results: Mapping[str, Any]) -> Plot:
+    """Precision against recall over all thresholds, one curve per frame-mode row."""
+    rows = [r for r in result_rows(results) if is_ok(r) and r.get("pr_curve")]
+    multi = multi_dataset(rows)
+    colours = _colours(len(rows))
+    with rc_context(), matplotlib.style.context("default"):
+        fig = Figure(figsize=(7, 5.5))
+        ax = fig.subplots()
+        for row, colour in zip(rows, colours):
+            pr = row["pr_curve"]
+            ap = fmt.number(row.get("ap"))
+            ax.plot(pr["recall"], pr["precision"], color=colour, linewidth=1.4,
+                    label=f"{_label(row, multi)} (AP {fmt.ratio(ap)})")
+            p, rc = fmt.number(row.get("precision")), fmt.number(row.get("recall"))
+            if p is not None and rc is not None:
+                ax.scatter([rc], [p], color=[colour], s=25, zorder=3)  # the tuned operating point
+        ax.set(xlim=(0.0, 1.01), ylim=(0.0, 1.01), xlabel="recall", ylabel="precision (envelope)",
+               title="Precision-recall over all score thresholds")
+        ax.grid(True, alpha=0.3)
+        if rows:
+            ax.legend(loc="lower left", fontsize=7)
+        else:
+            ax.text(0.5, 0.5, "no frame-mode rows", ha="center", va="center", transform=ax.transAxes)
+        fig.tight_layout()
+        png = _render(fig)
+    return Plot("plots/pr_curves.png", "Precision-recall curves",
+                "Precision envelope against recall on the test split, one curve per detector; dots mark the "
+                "operating point at the threshold chosen on the tune split.", png)
+
+
 def make_plots(results: Mapping[str, Any], errors: Mapping[str, Any] | None) -> Sequence[Plot]:
     errors = errors or {}
-    return [error_distribution(results, errors), accuracy_vs_throughput(results)]
+    plots = [error_distribution(results, errors), accuracy_vs_throughput(results)]
+    if any(r.get("pr_curve") for r in result_rows(results)):
+        plots.append(pr_curves(results))
+    return plots

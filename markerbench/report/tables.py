@@ -248,6 +248,36 @@ def table_i(results: Mapping[str, Any]) -> Table:
     return _build(result_rows(results), columns, [BEST_NOTE, FPS_NOTE])
 
 
+def is_frame_run(results: Mapping[str, Any]) -> bool:
+    """Whether the run evaluated a frame-mode dataset (whole images, many markers)."""
+    return any(d.get("mode") == "frame" for d in results.get("datasets") or []) or any(
+        r.get("mode") == "frame" for r in result_rows(results))
+
+
+def frame_table(results: Mapping[str, Any]) -> Table:
+    """Frame mode: AP over all thresholds, P/R/F1 at the tuned threshold, RMSE, frames/s."""
+    columns = [
+        Column("Frames (points)", lambda r: (r.get("n_samples"), r.get("n_positive")), _n_pos, keep=True),
+        Column("AP", _get("ap"), fmt.ratio, "higher"),
+        Column("F1", _get("f1"), fmt.ratio, "higher"),
+        Column("Precision", _get("precision"), fmt.ratio, "higher"),
+        Column("Recall", _get("recall"), fmt.ratio, "higher"),
+        Column("RMSE px (per-axis)", _get("rmse_axis_px"), fmt.rmse, "lower"),
+        Column("Median px", _get("median_err_px"), fmt.rmse, "lower"),
+        Column("Threshold", _get("threshold"), fmt.threshold),
+        Column("Frames/s", best_fps, fmt.fps, "higher"),
+        Column("Frame size", _get("frame_size"), fmt.text, keep=True),
+        Column("By id", lambda r: "yes" if r.get("matched_by_id") else "no", str, keep=True, align="l"),
+    ]
+    return _build(result_rows(results), columns, [BEST_NOTE, FRAME_NOTE])
+
+
+FRAME_NOTE = ("Frame mode: detections greedily matched to true points by descending score within the radius "
+              "(by id where both sides carry ids); P/R/F1 and RMSE at the threshold chosen on the tune split; "
+              "AP is the area under the precision envelope over all thresholds on the test split; Frames/s "
+              "is the higher of single-call and batched throughput at the frame size shown.")
+
+
 def extended_table(results: Mapping[str, Any]) -> Table:
     """Every metric, with timing spread and status (failed rows carry their message)."""
     columns = [

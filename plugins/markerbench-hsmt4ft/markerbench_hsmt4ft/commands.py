@@ -37,6 +37,9 @@ def add_commands(subparsers: Any) -> None:
     t.add_argument("--batch-size", type=int, default=256, help="mini-batch size (default 256)")
     t.add_argument("--val-n", type=int, default=4000, help="validation samples: the first N of the tune split (4000)")
     t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (1e-3, the paper's)")
+    t.add_argument("--lr-decay-start", type=int, default=None, metavar="EPOCH",
+                   help="cosine-decay the learning rate from this epoch to --lr-final at --epochs (may be set on --resume)")
+    t.add_argument("--lr-final", type=float, default=1e-5, help="learning rate at the last epoch of the decay (1e-5)")
     t.add_argument("--patience", type=int, default=10, help="early-stopping patience in epochs (10)")
     t.add_argument("--seed", type=int, default=0, help="initialisation, shuffling and augmentation seed (0)")
     t.add_argument("--threads", type=int, default=1, help="torch threads (default 1: the machine is shared)")
@@ -85,7 +88,8 @@ def cmd_train(args: argparse.Namespace) -> int:
                           lr=args.lr, patience=args.patience, seed=args.seed, threads=args.threads, work=args.work,
                           resume=args.resume, fresh=args.fresh, init_from=args.init_from, curriculum=args.curriculum,
                           checkpoint_minutes=args.checkpoint_minutes, time_limit_minutes=args.time_limit_minutes,
-                          heatmap_weight=args.heatmap_weight, progress=args.progress)
+                          heatmap_weight=args.heatmap_weight, progress=args.progress,
+                          lr_decay_start=args.lr_decay_start, lr_final=args.lr_final)
         train(cfg)
     except (FileExistsError, FileNotFoundError, ValueError) as exc:
         print(f"markerbench train: error: {exc}", file=sys.stderr)

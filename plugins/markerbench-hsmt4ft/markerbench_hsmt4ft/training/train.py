@@ -62,6 +62,11 @@ class TrainConfig:
     checkpoint_minutes: float = 5.0
     time_limit_minutes: float | None = None
     heatmap_weight: float = 0.1
+    # Cosine decay of the learning rate from ``lr`` at epoch ``lr_decay_start`` down to
+    # ``lr_final`` at ``epochs``; may be switched on when resuming a run (a constant 1e-3,
+    # the paper's, leaves the validation RMSE bouncing by +-30 % from epoch to epoch).
+    lr_decay_start: int | None = None
+    lr_final: float = 1e-5
     progress: bool = True
     stop_after_steps: int | None = None  # for tests: behave as if killed after this many steps
 
@@ -209,6 +214,15 @@ class Trainer:
                 "val_rmse_axis_px": math.sqrt(sq / max(npos, 1) / 2.0),
                 "val_acc": (correct / n) if not self.positives_only else float("nan")}
 
+    def lr_at(self, epoch: int) -> float:
+        """The learning rate of ``epoch``: constant, then cosine decay when asked for."""
+        cfg = self.cfg
+        start = cfg.lr_decay_start
+        if start is None or epoch < start or cfg.epochs <= start:
+            return cfg.lr
+        t = min(1.0, (epoch - start) / max(cfg.epochs - 1 - start, 1))
+        return cfg.lr_final + 0.5 * (cfg.lr - cfg.lr_final) * (1.0 + math.cos(math.pi * t))
+
     def checkpoint(self) -> None:
         _save({"config": asdict(self.cfg), "model": self.model.state_dict(), "optimizer": self.opt.state_dict(),
                "state": asdict(self.state), "torch_rng": torch.get_rng_state(), "transfer": self.transfer_note,
@@ -258,6 +272,11 @@ class Trainer:
               + (f"; resuming at epoch {st.epoch} step {st.step}" if st.epoch or st.step else ""), flush=True)
         while st.epoch < cfg.epochs:
             stage = self.curriculum.stage(st.epoch)
+            lr = self.lr_at(st.epoch)
+            for group in self.opt.param_groups:
+                group["lr"] = lr
+            if cfg.lr_decay_start is not None and st.epoch == cfg.lr_decay_start and st.step == 0:
+                st.bad_epochs = 0  # the decay phase gets a fresh patience
             stream = D.TrainStream(self.ds, st.epoch, cfg.samples_per_epoch, cfg.batch_size, cfg.seed,
                                    self.positives_only)
             total = stream.batches_per_epoch()
@@ -311,7 +330,7 @@ class Trainer:
                 st.bad_epochs += 1
             row = {"epoch": st.epoch, "stage": stage, "train_loss": train_loss, **val,
                    "samples_seen": st.samples_seen, "elapsed_s": round(st.elapsed_s, 1),
-                   "samples_per_s": round(rate, 1), "best": improved}
+                   "samples_per_s": round(rate, 1), "best": improved, "lr": lr}
             st.log.append(row)
             print(f"{cfg.model} epoch {st.epoch:3d} [{stage}] train {train_loss:.5f} val {val['val_loss']:.5f} "
                   f"val_rmse_axis {val['val_rmse_axis_px']:.4f} px"
@@ -351,7 +370,8 @@ class Trainer:
             return
         path = self.work / "loss_log.csv"
         with path.open("w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            fields = list(dict.fromkeys(k for r in rows for k in r))  # later runs may log more columns
+            w = csv.DictWriter(f, fieldnames=fields)
             w.writeheader()
             w.writerows(rows)
         plot_log(rows, self.work / "loss.png", self.cfg.model)
