@@ -26,7 +26,8 @@ from .errors import DuplicateNameError, PluginLoadError, UsageError
 
 ENTRY_POINT_GROUP = "markerbench"
 BUILTIN_PLUGINS = ("markerbench.builtin_datasets", "markerbench.commands_compare", "markerbench.commands_sweep",
-                   "markerbench.commands_reference", "markerbench.tuning_command")
+                   "markerbench.commands_reference", "markerbench.tuning_command", "markerbench.user_datasets",
+                   "markerbench.tracking.command")
 DISABLE_AUTOLOAD_ENV = "MARKERBENCH_DISABLE_PLUGIN_AUTOLOAD"
 NAME_RE = re.compile(r"^[a-z0-9]+(-[a-z0-9]+)*$")
 
@@ -60,12 +61,26 @@ class Registry:
         return self._lookup("detector", self.detectors, name)
 
     def dataset_entry(self, name: str) -> Entry:
-        return self._lookup("dataset", self.datasets, name)
+        """The entry of a dataset name; ``folder:PATH`` / ``video:PATH`` give the ``folder`` / ``video`` entry."""
+        from .user_datasets import split_selector
+
+        kind, _ = split_selector(name)
+        return self._lookup("dataset", self.datasets, kind or name)
 
     def build_detector(self, name: str, **options: Any) -> Detector:
         return self.detector_entry(name).cls(**options)
 
     def build_dataset(self, name: str, seed: int | None = None, **options: Any) -> Dataset:
+        """Build a dataset by name; ``folder:PATH`` / ``video:PATH`` build the user-data kinds with ``path=PATH``."""
+        from .user_datasets import split_selector
+
+        kind, path = split_selector(name)
+        if kind is not None:
+            if not path:
+                raise UsageError(f"dataset {name!r}: give a path after '{kind}:', e.g. --dataset {kind}:PATH")
+            if options.get("path") not in (None, path):
+                raise UsageError(f"dataset {name!r}: path given twice ({path!r} and option path={options['path']!r})")
+            options = {**options, "path": path}
         return self.dataset_entry(name).cls(seed=seed, **options)
 
     def _lookup(self, kind: str, table: dict[str, Entry], name: str) -> Entry:
