@@ -73,8 +73,25 @@ def resolve_detectors(spec: str | Sequence[str | Detector] | None, registry: Reg
     return out
 
 
-def protocol_notes(settings: RunSettings, dataset_name: str) -> dict[str, str]:
+def protocol_notes(settings: RunSettings, dataset_name: str, mode: str = "patch") -> dict[str, str]:
     """The protocol block of every report, generated from the run's settings."""
+    if mode == "frame":
+        from .frame_runner import FRAME_TIMING_N
+
+        return {
+            "matching_radius_px": settings.radius,
+            "matching": ("per frame, detections in descending score order each take the nearest unmatched true "
+                         "point within the radius; by id where both the truth and the detector carry ids"),
+            "threshold_rule": (f"per detector, the score threshold maximising F1 over every detection of the first "
+                               f"{settings.tune_n} tune frames, applied unchanged on {settings.split}"),
+            "ap_definition": "area under the precision envelope over all score thresholds (all-point interpolation)",
+            "rmse_definition": ("rmse_px over matched detections at the threshold (Euclidean); rmse_axis_px = "
+                                "rmse_px/sqrt(2)"),
+            "accuracy_definition": "not defined in frame mode (no per-image marker/no-marker decision)",
+            "coordinate_convention": "(x, y) px, x right, y down, origin at the centre of the top-left pixel",
+            "timing": (f"separate pass after accuracy: {min(settings.timing_n, FRAME_TIMING_N)} test frames at their "
+                       f"own resolution, 1 warm-up, median of {settings.repeats} repeats; frames/s"),
+        }
     return {
         "matching_radius_px": settings.radius,
         "threshold_rule": (f"per detector, the score threshold maximising F1 on the first {settings.tune_n} samples "
@@ -116,7 +133,8 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         timing_n: int = 512, repeats: int = 5, chunk_size: int = 1000, registry: Registry | None = None,
         command: str | None = None, executor: Any = None, address: str | None = None,
         options_file: str | Path | Mapping[str, Any] | None = None, tuned_only: bool = False,
-        bootstrap: int = 1000, bootstrap_seed: int = 0) -> Results:
+        bootstrap: int = 1000, bootstrap_seed: int = 0,
+        dataset_options: Mapping[str, Any] | None = None) -> Results:
     """Run detectors on a dataset split and return the results (written to ``out`` if given).
 
     Args:
@@ -136,6 +154,8 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
             detector also runs as a "tuned" variant (``tuned_only``: instead of its default).
         bootstrap: resamples for the confidence intervals and paired comparisons (0: none;
             needs ``out``), seeded by ``bootstrap_seed``.
+        dataset_options: keyword options of the dataset, e.g. ``{"strict": True}`` or
+            ``{"tune_on_test": True, "origin": "corner"}`` for ``folder:PATH``.
     """
     registry = registry or get_registry()
     for name, value in (("n", n), ("tune_n", tune_n), ("timing_n", timing_n), ("repeats", repeats),
@@ -148,7 +168,7 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         raise UsageError(f"threads must be >= 1, got {threads}")
     if not (radius > 0 and math.isfinite(radius)):
         raise UsageError(f"radius must be a positive number of pixels, got {radius}")
-    ds = registry.build_dataset(dataset, seed=seed)
+    ds = registry.build_dataset(dataset, seed=seed, **dict(dataset_options or {}))
     ds.check_split(split)
     if split == "tune":
         raise UsageError("evaluating on the tune split would choose and test thresholds on the same data")
@@ -200,9 +220,9 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         "config": {"command": command, "detectors": [d.name for d in dets], "dataset": ds.name, "split": split,
                    "n": int(n), "tune_n": int(tune_n), "seed": ds.seed, "threads": threads, "fps": fps,
                    "radius_px": radius, "timing_n": timing_n, "repeats": repeats, "chunk_size": chunk_size,
-                   "executor": ex.name, "address": address},
+                   "executor": ex.name, "address": address, "dataset_options": dict(dataset_options or {})},
         "datasets": [ds.describe()],
-        "protocol": {**protocol_notes(settings, ds.name),
+        "protocol": {**protocol_notes(settings, ds.name, ds.mode),
                      "where_measured": f"accuracy: {where}; timing: {TIMING_WHERE} (after every accuracy pass)"},
         "results": rows,
     }

@@ -40,6 +40,19 @@ def _parse_options(items: Sequence[str]) -> dict[str, dict[str, str]]:
     return out
 
 
+def _parse_dataset_options(items: Sequence[str], strict: bool = False) -> dict[str, str | bool]:
+    """``-D tune_on_test=true`` -> {"tune_on_test": "true"} (values coerced by the dataset); ``--strict``."""
+    out: dict[str, str | bool] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not (sep and key.strip()):
+            raise UsageError(f"bad dataset option {item!r}: expected KEY=VALUE, e.g. -D tune_on_test=true")
+        out[key.strip()] = value
+    if strict:
+        out["strict"] = True
+    return out
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="markerbench", description="Compare detectors of fiducial-marker centres.")
     p.add_argument("--version", action="version", version=f"markerbench {__version__}")
@@ -51,7 +64,14 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run detectors on a dataset and write a report")
     r.add_argument("--detectors", default=None,
                    help="comma-separated names, or 'all' (default: every built-in patch detector)")
-    r.add_argument("--dataset", default="synthetic-easy", help="dataset name (default: synthetic-easy)")
+    r.add_argument("--dataset", default="synthetic-easy",
+                   help="dataset name, or your own data as folder:DIR (images + annotations.csv or COCO "
+                        "annotations.json) or video:FILE (+ a frame,x,y CSV beside it) (default: synthetic-easy)")
+    r.add_argument("-D", "--dataset-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="a dataset option, e.g. -D tune_on_test=true or -D origin=corner (repeatable)")
+    r.add_argument("--strict", action="store_true",
+                   help="user data (folder:, video:, real-*): stop at the first problem in the data instead of "
+                        "skipping bad samples")
     r.add_argument("--split", default="test", choices=["train", "test"], help="split to evaluate (default: test)")
     r.add_argument("--n", type=_positive_int, default=None,
                    help=f"samples of the split: patch datasets, half with a marker (default {DEFAULT_N:,}: the paper's "
@@ -155,6 +175,7 @@ def cmd_run(args: argparse.Namespace, argv: Sequence[str]) -> int:
                   timing_n=args.timing_n, repeats=args.repeats, executor=args.executor, address=args.address,
                   options_file=args.options_file, tuned_only=args.tuned_only, bootstrap=max(0, args.bootstrap),
                   bootstrap_seed=args.bootstrap_seed,
+                  dataset_options=_parse_dataset_options(args.dataset_option, args.strict),
                   command="markerbench " + " ".join(shlex.quote(a) for a in argv))
     if not args.quiet:
         _print_table(results.rows)

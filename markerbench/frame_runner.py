@@ -26,6 +26,8 @@ from .timing import measure
 #: Frames timed per repeat (frames are large; the patch default of 512 would take minutes).
 FRAME_TIMING_N = 24
 FRAME_BATCH = 8
+#: Frames per chunk: whole frames are large, so stream them a few at a time.
+FRAME_CHUNK = 16
 
 
 def chunk_matches(det: Detector, chunk: Chunk, radius: float) -> tuple[FrameMatches, bool]:
@@ -47,7 +49,7 @@ def split_matches(det: Detector, dataset: Dataset, split: str, n: int, settings:
     bar = progress(n, f"{det.name} {split}")
     parts, by_id = [], False
     try:
-        for chunk in dataset.iter_chunks(split, n, settings.chunk_size):
+        for chunk in dataset.iter_chunks(split, n, min(settings.chunk_size, FRAME_CHUNK)):
             m, ids = chunk_matches(det, chunk, settings.radius)
             parts.append(m)
             by_id |= ids

@@ -6,6 +6,7 @@ import re
 from typing import Any, Mapping, Sequence
 
 from . import fairness, fmt, summary
+from .dataset_notes import dataset_notes
 from .paper import NOTES as PAPER_NOTES
 from .plots import Plot
 from .tables import Table, detectors_table, extended_table, failures, frame_table, is_frame_run, table_i
@@ -69,6 +70,9 @@ def _fenced(text: str) -> str:
 
 def render(results: Mapping[str, Any], plots: Sequence[Plot], analysis: Sequence[Plot] = ()) -> str:
     parts = [f"# {escape(summary.title(results))}\n", "## Run\n", _items(summary.run_items(results))]
+    notes = dataset_notes(results)  # skipped samples, reference method, tune-on-test (user data)
+    if notes:
+        parts += ["### Dataset notes\n", "\n".join(f"- {escape_prose(n)}" for n in notes) + "\n"]
 
     if is_frame_run(results):
         parts += ["## Frame-mode results\n", table(frame_table(results))]
