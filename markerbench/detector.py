@@ -120,6 +120,21 @@ class Detector:
         """Called by the runner with the thread budget (``--threads``) before any work."""
         self.threads = threads
 
+    @classmethod
+    def contract_scene(cls) -> tuple[np.ndarray, np.ndarray, np.ndarray | None] | None:
+        """An image with exactly known points for the contract checks of frame-only detectors.
+
+        Returns ``(image, points, ids)``: a 2-D uint8 image, the (M, 2) true points in the
+        coordinate convention above, rendered at exactly known sub-pixel positions, and
+        their (M,) ids or None. None (the default) lets the test kit choose: the 24x24
+        marker patches for detectors with "patch" in ``modes``, otherwise a frame of
+        several Secchi markers. Coded-marker detectors (ArUco, ChArUco) override it with
+        a rendering of what they detect. The kit calls it on the built detector
+        (``det.contract_scene()``), so an override may also be a plain method that reads
+        ``self.config`` (e.g. the marker dictionary).
+        """
+        return None
+
     def detect(self, image: np.ndarray) -> Detections:
         """Detect marker centres in one 2-D uint8 image."""
         raise NotImplementedError(f"{type(self).__name__} must implement detect()")

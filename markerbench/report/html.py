@@ -8,6 +8,7 @@ import re
 from typing import Any, Mapping, Sequence
 
 from . import fairness, fmt, summary
+from .dataset_notes import dataset_notes
 from .markdown import FAILURE_LIMIT
 from .paper import NOTES as PAPER_NOTES
 from .plots import Plot
@@ -82,6 +83,10 @@ def _figure(p: Plot) -> str:
 def render(results: Mapping[str, Any], plots: Sequence[Plot], analysis: Sequence[Plot] = ()) -> str:
     title = summary.title(results)
     parts = [f"<h1>{esc(title)}</h1>", "<h2>Run</h2>", _items(summary.run_items(results))]
+    notes = dataset_notes(results)  # skipped samples, reference method, tune-on-test (user data)
+    if notes:
+        parts += ["<h3>Dataset notes</h3>", '<ul class="notes">' + "".join(f"<li>{prose(n)}</li>" for n in notes)
+                  + "</ul>"]
 
     if is_frame_run(results):
         parts += ["<h2>Frame-mode results</h2>", table(frame_table(results))]

@@ -1,6 +1,6 @@
 """Test kit for plugin authors: the detector contract as a test class and as checks."""
 
-from .checks import CHECKS, CheckResult, marker_images, run_checks
+from .checks import CHECKS, CheckResult, frame_scene, marker_images, run_checks
 from .contract import DetectorContract
 
-__all__ = ["CHECKS", "CheckResult", "DetectorContract", "marker_images", "run_checks"]
+__all__ = ["CHECKS", "CheckResult", "DetectorContract", "frame_scene", "marker_images", "run_checks"]

@@ -111,6 +111,29 @@ def min_eig_score(img: np.ndarray, xy: np.ndarray, radius: int) -> float:
     return float(0.5 * (a + c) - np.sqrt(0.25 * (a - c) ** 2 + b * b))
 
 
+def score_refined(img: np.ndarray, seeds: np.ndarray, pts: np.ndarray, score, radius: int,
+                  max_shift: float) -> tuple[list[tuple[float, float]], list[float], list[int]]:
+    """Score refined points ``pts`` (from ``seeds``) by the evidence function ``score`` at radius ``radius``.
+
+    A point that left the image is dropped (no evidence of a corner in it); one that moved
+    farther than ``max_shift`` from its seed loses 1 grey level of score per px beyond it.
+    Returns the kept points, their scores and the indices of their seeds, in seed order.
+    """
+    h, w = img.shape
+    xy, scores, kept = [], [], []
+    for i, ((x, y), (sx, sy)) in enumerate(zip(pts.tolist(), seeds.tolist())):
+        if not (0.0 <= x <= w - 1 and 0.0 <= y <= h - 1):  # also False for NaN
+            continue  # refinement left the image: no evidence of a corner in it
+        s = score(img, (x, y), radius)
+        shift = ((x - sx) ** 2 + (y - sy) ** 2) ** 0.5
+        if shift > max_shift:  # moved far from its seed: 1 grey level of penalty per px
+            s -= shift - max_shift
+        xy.append((x, y))
+        scores.append(s)
+        kept.append(i)
+    return xy, scores, kept
+
+
 class CornerSubPix(Detector):
     """cv2.cornerSubPix seeded without ground truth, scored by its own evidence.
 
@@ -184,16 +207,7 @@ class CornerSubPix(Detector):
             return Detections.empty()
         seeds = self._seeds(img)
         pts = _refine(img, seeds, win, self._zero_zone, self._criteria)
-        xy, scores = [], []
-        for (x, y), (sx, sy) in zip(pts.tolist(), seeds.tolist()):
-            if not (0.0 <= x <= w - 1 and 0.0 <= y <= h - 1):  # also False for NaN
-                continue  # refinement left the image: no evidence of a corner in it
-            score = self._score(img, (x, y), self._radius)
-            shift = ((x - sx) ** 2 + (y - sy) ** 2) ** 0.5
-            if shift > self._max_shift:  # moved far from its seed: 1 grey level of penalty per px
-                score -= shift - self._max_shift
-            xy.append((x, y))
-            scores.append(score)
+        xy, scores, _ = score_refined(img, seeds, pts, self._score, self._radius, self._max_shift)
         if not xy:
             return Detections.empty()
         return Detections(np.array(xy), np.array(scores))

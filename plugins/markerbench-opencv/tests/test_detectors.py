@@ -48,8 +48,8 @@ def run(detector, image, hint=None) -> Detections:
 
 
 def test_entry_point_module_registers_all_five():
-    assert set(CLASSES) == NAMES
-    for cls in CLASSES.values():
+    assert NAMES <= set(CLASSES)  # the frame-mode detectors are tested in test_frame_detectors.py
+    for cls in (CLASSES[n] for n in NAMES):
         assert issubclass(cls, markerbench.Detector)
         assert cls.modes == frozenset({"patch"})
         assert cls.description
