@@ -124,7 +124,7 @@ def test_bad_arguments_raise_usage_error():
 def test_registered_by_builtin_plugin():
     classes = builtin_datasets.register_datasets()
     assert {"synthetic-easy", "synthetic-medium", "synthetic-hard", "synthetic-bayer"} <= {c.name for c in classes}
-    assert all(c.mode == "patch" and c.version == "1" for c in classes)
+    assert all(c.mode in ("patch", "frame") and c.version == "1" for c in classes)
 
 
 def test_missing_photo_names_the_file(tmp_path, monkeypatch):
