@@ -32,17 +32,31 @@ DEFAULT_FRAME_N = 200
 DEFAULT_FRAME_TUNE_N = 50
 
 
+def _dataset_defaults(cls: type[Detector], defaults: Mapping[str, Mapping[str, Any]] | None) -> dict[str, Any]:
+    import fnmatch
+
+    out: dict[str, Any] = {}
+    for pattern, opts in (defaults or {}).items():
+        if fnmatch.fnmatchcase(cls.name, pattern):
+            out.update({k: v for k, v in opts.items() if k in cls.options})
+    return out
+
+
 def _shape_ok(needs: tuple[int, int] | None, has: tuple[int, int] | None) -> bool:
     return needs is None or has is None or tuple(needs) == tuple(has)
 
 
 def resolve_detectors(spec: str | Sequence[str | Detector] | None, registry: Registry, mode: str,
                       options: Mapping[str, Mapping[str, Any]] | None = None,
-                      raw_input: bool = False, image_shape: tuple[int, int] | None = None) -> list[Detector]:
+                      raw_input: bool = False, image_shape: tuple[int, int] | None = None,
+                      defaults: Mapping[str, Mapping[str, Any]] | None = None) -> list[Detector]:
     """Detector instances for a spec: None/'all', 'a,b', or a list of names or instances.
 
     'all' means every detector for the dataset's mode, input kind (grey or raw Bayer) and
-    image size (fixed-size patch models only where the size matches).
+    image size (fixed-size patch models only where the size matches). ``defaults``: the
+    dataset's recommended options per detector name pattern (its board or dictionary,
+    ``Dataset.detector_options``); the user's ``options`` win, and a default a detector
+    does not declare is skipped.
     """
     options = dict(options or {})
     if spec is None or spec == "all" or spec == ["all"]:
@@ -67,7 +81,7 @@ def resolve_detectors(spec: str | Sequence[str | Detector] | None, registry: Reg
         if not _shape_ok(entry.cls.input_shape, image_shape):
             raise UsageError(f"detector {item!r} takes {entry.cls.input_shape[0]}x{entry.cls.input_shape[1]} images; "
                              f"the dataset's are {image_shape[0]}x{image_shape[1]}")
-        out.append(entry.cls(**options.pop(item, {})))
+        out.append(entry.cls(**{**_dataset_defaults(entry.cls, defaults), **options.pop(item, {})}))
     if options:
         raise UsageError(f"options given for detectors not in the run: {', '.join(sorted(options))}")
     return out
@@ -173,8 +187,9 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
     if split == "tune":
         raise UsageError("evaluating on the tune split would choose and test thresholds on the same data")
     n, tune_n = default_sizes(ds, split, n, tune_n)
+    dataset_defaults = ds.detector_options()
     dets = resolve_detectors(detectors, registry, ds.mode, options, raw_input=bool(ds.raw_input),
-                             image_shape=ds.image_shape)
+                             image_shape=ds.image_shape, defaults=dataset_defaults)
     dets, tuned_info = with_tuned(dets, options_file, registry, ds, tuned_only)
     out_path = Path(out) if out is not None else None
     if out_path is not None:
@@ -220,7 +235,8 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         "config": {"command": command, "detectors": [d.name for d in dets], "dataset": ds.name, "split": split,
                    "n": int(n), "tune_n": int(tune_n), "seed": ds.seed, "threads": threads, "fps": fps,
                    "radius_px": radius, "timing_n": timing_n, "repeats": repeats, "chunk_size": chunk_size,
-                   "executor": ex.name, "address": address, "dataset_options": dict(dataset_options or {})},
+                   "executor": ex.name, "address": address, "dataset_options": dict(dataset_options or {}),
+                   "dataset_detector_options": dataset_defaults},
         "datasets": [ds.describe()],
         "protocol": {**protocol_notes(settings, ds.name, ds.mode),
                      "where_measured": f"accuracy: {where}; timing: {TIMING_WHERE} (after every accuracy pass)"},

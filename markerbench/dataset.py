@@ -120,6 +120,12 @@ class Dataset:
         for chunk in self.iter_chunks(split, n):
             yield from chunk.samples()
 
+    def detector_options(self) -> dict[str, dict[str, Any]]:
+        """Options this dataset's targets need, per detector-name pattern (``{"aruco*":
+        {"dictionary": "DICT_APRILTAG_36h11"}}``): the run applies them unless the user
+        sets the same option. Synthetic datasets need none."""
+        return {}
+
     def describe(self) -> dict[str, Any]:
         """What a report records about this dataset."""
         return {"name": self.name, "version": self.version, "seed": self.seed, "mode": self.mode,

@@ -294,6 +294,22 @@ class UserDataset(Dataset):
             return int(self.image_shape[0] * self.image_shape[1])
         return max((int(m.get("width", 0)) * int(m.get("height", 0)) for m in self._meta), default=1)
 
+    def detector_options(self) -> dict[str, dict[str, Any]]:
+        """dataset.json's ``detector_options`` ({pattern: {option: value}}); values of
+        ``*_file`` options are paths relative to the dataset's folder."""
+        raw = self.metadata.get("detector_options") or {}
+        if not isinstance(raw, dict):
+            raise DatasetError(f"{self.path}: dataset.json 'detector_options' must map detector-name patterns to "
+                               "option tables")
+        base = self.path if self.path.is_dir() else self.path.parent
+        out: dict[str, dict[str, Any]] = {}
+        for pattern, opts in raw.items():
+            if not isinstance(opts, dict):
+                raise DatasetError(f"{self.path}: dataset.json detector_options[{pattern!r}] must be a table")
+            out[str(pattern)] = {k: (str(base / v) if k.endswith("_file") and isinstance(v, str) and v else v)
+                                 for k, v in opts.items()}
+        return out
+
     def describe(self) -> dict[str, Any]:
         out = super().describe()
         total = sum(len(p) for p in self._points)
@@ -389,12 +405,28 @@ def real_dataset_classes(root: Path | None = None) -> list[type]:
             "version": str(meta.get("version") or "1"),
             "description": meta.get("description") or f"real {base.kind} data in {sub.name}/",
             "fixed_path": str(fixed),
-            "options": {k: v for k, v in base.options.items() if k != "path"},
+            "options": _with_defaults({k: v for k, v in base.options.items() if k != "path"},
+                                      meta.get("dataset_options") or {}, meta_path),
             "__module__": __name__,
             "__doc__": f"The committed real dataset {name} ({sub}).",
         })
         globals()[clsname] = cls  # importable by name, so instances pickle
         out.append(cls)
+    return out
+
+
+def _with_defaults(options: dict[str, Option], defaults: dict[str, Any], where: Path) -> dict[str, Option]:
+    """The options with dataset.json's ``dataset_options`` as their defaults (e.g. a tiny
+    committed set defaulting to tune_on_test=true)."""
+    import dataclasses
+
+    out = dict(options)
+    for key, value in defaults.items():
+        if key not in out:
+            warnings.warn(f"{where}: dataset_options.{key} is not an option of this dataset kind; ignored",
+                          stacklevel=3)
+            continue
+        out[key] = dataclasses.replace(out[key], default=value)
     return out
 
 

@@ -14,6 +14,8 @@ import markerbench
 from markerbench.detector import Detections, Detector
 from markerbench.errors import DatasetError, UsageError
 from markerbench.folder_dataset import FolderDataset
+from markerbench.hookspecs import hookimpl
+from markerbench.options import Option
 from markerbench.plugins import build_registry
 from markerbench.report.dataset_notes import dataset_notes
 from markerbench.user_datasets import real_dataset_classes
@@ -379,3 +381,33 @@ def test_folder_run_end_to_end(tmp_path):
     report = (tmp_path / "run" / "report.md").read_text()
     assert "1 sample skipped (see results.json `datasets[].problems`)" in report
     assert "reference positions by drawn; fit residual 0 px" in report
+
+
+class OptionedBlobs(BlobCentroids):
+    name = "test-optioned-blobs"
+    options = {"level": Option(127, "binarisation level", type=int), "gain": Option(1.0, "unused")}
+
+
+def test_dataset_json_sets_run_defaults_and_detector_options(tmp_path, monkeypatch):
+    data = tmp_path / "datasets"
+    make_folder(data / "real" / "tiny", meta={
+        "name": "real-tiny", "dataset_options": {"tune_on_test": True},
+        "detector_options": {"test-optioned-*": {"level": 100, "missing": 1, "pattern_file": "x.yml"}}})
+    monkeypatch.setenv("MARKERBENCH_DATA", str(data))
+    reg = build_registry(extra_plugins=[_OptionedPlugin()], load_entrypoints=False)
+    ds = reg.build_dataset("real-tiny")
+    assert ds.describe()["tune_on_test"] is True and ds.size("tune") == ds.size("test")
+    opts = ds.detector_options()["test-optioned-*"]
+    assert opts["pattern_file"] == str((data / "real" / "tiny" / "x.yml").resolve())
+    res = markerbench.run(detectors="test-optioned-blobs", dataset="real-tiny", fps=False, registry=reg,
+                          progress=False, bootstrap=0)
+    assert res.rows[0]["options"]["level"] == 100  # the dataset's option; undeclared ones skipped
+    res = markerbench.run(detectors="test-optioned-blobs", dataset="real-tiny", fps=False, registry=reg,
+                          progress=False, bootstrap=0, options={"test-optioned-blobs": {"level": 90}})
+    assert res.rows[0]["options"]["level"] == 90  # the user's option wins
+
+
+class _OptionedPlugin:
+    @hookimpl
+    def register_detectors(self):
+        return [OptionedBlobs]

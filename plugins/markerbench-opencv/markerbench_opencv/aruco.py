@@ -68,6 +68,39 @@ def get_dictionary(name: str) -> cv2.aruco.Dictionary:
     return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary_name(name)))
 
 
+def load_dictionary_file(path: str) -> cv2.aruco.Dictionary:
+    """A custom dictionary from OpenCV's YAML (nmarkers, markersize, marker_i bit strings)."""
+    from markerbench.errors import UsageError
+
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    if not fs.isOpened():
+        raise UsageError(f"dictionary_file {path}: cannot be read as OpenCV YAML")
+    try:
+        n, size = int(fs.getNode("nmarkers").real()), int(fs.getNode("markersize").real())
+        if n < 1 or size < 3:
+            raise UsageError(f"dictionary_file {path}: needs nmarkers >= 1 and markersize >= 3, got {n}, {size}")
+        words = []
+        for i in range(n):
+            bits = fs.getNode(f"marker_{i}").string()
+            if len(bits) != size * size or set(bits) - {"0", "1"}:
+                raise UsageError(f"dictionary_file {path}: marker_{i} must be {size * size} characters of 0/1")
+            grid = np.array([int(c) for c in bits], np.uint8).reshape(size, size)
+            words.append(cv2.aruco.Dictionary.getByteListFromBits(grid))
+    finally:
+        fs.release()
+    return cv2.aruco.Dictionary(np.concatenate(words), size, 1)
+
+
+def dictionary_file_option() -> Option:
+    return Option("", "custom dictionary: an OpenCV YAML file (nmarkers, markersize, marker_i bit strings, as "
+                  "opencv_contrib's tutorial_dict.yml); overrides `dictionary` when set", type=str, search=None)
+
+
+def make_dictionary(config: dict[str, Any]) -> cv2.aruco.Dictionary:
+    path = config.get("dictionary_file") or ""
+    return load_dictionary_file(path) if path else get_dictionary(config["dictionary"])
+
+
 def dictionary_option(default: str = DEFAULT_DICTIONARY) -> Option:
     return Option(
         default, "predefined marker dictionary, e.g. DICT_4X4_50, DICT_6X6_250, DICT_APRILTAG_36h11 "
@@ -196,7 +229,7 @@ class ArucoBase(Detector):
     def __init__(self, **options: Any) -> None:
         super().__init__(**options)
         params = detector_parameters(self.config, self.parameter_table, self.refinement)
-        self._detector = cv2.aruco.ArucoDetector(get_dictionary(self.config["dictionary"]), params)
+        self._detector = cv2.aruco.ArucoDetector(make_dictionary(self.config), params)
         self._edge_shift = float(self.config.get("edge_shift", 0.0))
 
     def detect(self, image: np.ndarray) -> Detections:
@@ -227,7 +260,7 @@ class ArucoBase(Detector):
         return sc.image, sc.marker_corners.reshape(-1, 2), ids
 
 
-_DICT = {"dictionary": dictionary_option()}
+_DICT = {"dictionary": dictionary_option(), "dictionary_file": dictionary_file_option()}
 _DETECTION = {k: opt for k, (_, opt) in DETECTION_PARAMETERS.items()}
 
 
