@@ -11,6 +11,10 @@ and "photo" (320x240, a crop of a negative photo around the markers, 8 markers, 
 noise). Marker semi-axes from frame_scenes' defaults, easy-generator colours, random
 rotations and shear.
 
+If the core registers the ``secchi-frames`` dataset (640x480 frames, 3-12 Secchi disks
+over photos and clutter, gradient, blur, noise), its first ``--frames`` tune frames are
+a fourth set ("secchi-frames").
+
 Reference rows ("patch@crop"): the patch model on the 24x24 crop whose centre is the
 nearest pixel corner/centre to each true marker (the best case for a patch detector
 that is handed the right window), where a patch model is shipped.
@@ -19,7 +23,9 @@ Each frame's map is computed once per detector; every decoding variant
 (refine peak / cluster / centred x score peak / cluster) is applied to the same maps.
 Per variant: recall within 4 px (every detection counts), AP (all-point, greedy
 score-ordered matching within 4 px, markerbench.frame_metrics), F1 at the best
-threshold, and over matched markers the RMSE (Euclidean), rmse_axis, p95 and max error.
+threshold, and over matched markers (every detection within 4 px, whatever its score)
+the RMSE (Euclidean), rmse_axis, p95 and max error. ``*`` marks the detector's default
+(cluster_px 2.5, iterations 3 throughout).
 """
 
 from __future__ import annotations
@@ -44,6 +50,11 @@ PATCH_OF = {"hsmt4ft-frame": "hsmt4ft", "hsmt4ft-s2-frame": "hsmt4ft-s2", "mixed
 
 
 def frames(kind: str, count: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    if kind == "secchi-frames":
+        import markerbench
+
+        chunk = next(markerbench.get_dataset("secchi-frames").iter_chunks("tune", count, count))
+        return list(zip(chunk.images, chunk.points))
     rng = np.random.default_rng(seed)
     return [random_frame(rng, **SETS[kind]) for _ in range(count)]
 
@@ -69,6 +80,8 @@ def patch_reference(cls, fr, threads: int) -> dict[str, float]:
     for im, t in fr:
         for x, y in t:
             x0, y0 = int(round(x - 11.5)), int(round(y - 11.5))
+            if x0 < 0 or y0 < 0 or x0 + 24 > im.shape[1] or y0 + 24 > im.shape[0]:
+                continue  # too close to the border for a centred crop
             crops.append(im[y0 : y0 + 24, x0 : x0 + 24])
             origins.append((x0, y0))
             truth.append((x, y))
@@ -88,10 +101,15 @@ def main() -> None:
     classes = {c.name: c for c in shipped_frame_detectors()}
     patch_classes = {c.name: c for c in shipped_detectors()}
     names = args.detectors.split(",") if args.detectors else list(classes)
-    sets = {k: frames(k, args.frames, args.seed + i) for i, k in enumerate(SETS)}
+    kinds = list(SETS)
+    from markerbench.plugins import get_registry
+
+    if "secchi-frames" in get_registry().datasets:
+        kinds.append("secchi-frames")
+    sets = {k: frames(k, args.frames, args.seed + i) for i, k in enumerate(kinds)}
     n_true = {k: sum(len(t) for _, t in v) for k, v in sets.items()}
     print(f"frames per set: {args.frames}; markers: {n_true}; threads {args.threads}")
-    hdr = f"{'detector':22} {'set':6} {'refine':8} {'score':8} {'recall':>6} {'AP':>6} {'F1':>6} {'rmse':>6} " \
+    hdr = f"{'detector':22} {'set':13} {'refine':8} {'score':8} {'recall':>6} {'AP':>6} {'F1':>6} {'rmse':>6} " \
           f"{'rmseAx':>6} {'p95':>6} {'max':>6} {'dets/fr':>7}"
     print(hdr)
     for name in names:
@@ -102,12 +120,14 @@ def main() -> None:
             truths = [t for _, t in fr]
             if PATCH_OF.get(name) in patch_classes:
                 r = patch_reference(patch_classes[PATCH_OF[name]], fr, args.threads)
-                print(f"{name:22} {kind:6} {'patch@crop':17} {'':6} {'':6} {'':6} {r['rmse']:6.3f} "
+                print(f"{name:22} {kind:13} {'patch@crop':17} {'':6} {'':6} {'':6} {r['rmse']:6.3f} "
                       f"{r['rmse_axis']:6.3f} {r['p95']:6.3f} {r['max']:6.3f}", flush=True)
+            default = (det.config["refine"], det.config["score"])
             for refine, score in itertools.product(("peak", "cluster", "centred"), ("peak", "cluster")):
                 r = score_variant(maps, truths, det.stride, refine=refine, score=score)
-                print(f"{name:22} {kind:6} {refine:8} {score:8} {r['recall']:6.3f} {r['ap']:6.3f} {r['f1']:6.3f} "
-                      f"{r['rmse']:6.3f} {r['rmse_axis']:6.3f} {r['p95']:6.3f} {r['max']:6.3f} {r['dets']:7.1f}",
+                mark = "*" if (refine, score) == default else " "
+                print(f"{name:22} {kind:13} {refine:8} {score:8} {r['recall']:6.3f} {r['ap']:6.3f} {r['f1']:6.3f} "
+                      f"{r['rmse']:6.3f} {r['rmse_axis']:6.3f} {r['p95']:6.3f} {r['max']:6.3f} {r['dets']:7.1f} {mark}",
                       flush=True)
 
 

@@ -16,10 +16,12 @@ __version__ = "0.1.0"
 
 @hookimpl
 def register_detectors() -> list[type]:
-    """One detector per ONNX file in ``models/`` (none is registered for a missing file)."""
+    """One detector per ONNX file in ``models/`` (none is registered for a missing file), plus
+    the whole-frame detectors whose model files are present."""
+    from .frame_detector import shipped_frame_detectors
     from .onnx_detector import shipped_detectors
 
-    return list(shipped_detectors())
+    return [*shipped_detectors(), *shipped_frame_detectors()]
 
 
 @hookimpl

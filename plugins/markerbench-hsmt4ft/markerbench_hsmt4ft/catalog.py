@@ -73,8 +73,48 @@ SPECS: dict[str, ModelSpec] = {s.name: s for s in (
               "multi-task HSMT4FT: SimpleConv trained with an extra sigma-2 Gaussian heatmap head; x/y/conf served"),
     ModelSpec("hsmt4ft-s2", "s2", 3,
               "faster HSMT4FT (beyond the paper): stride-2 4x4 first conv, 4 layers, ~0.23 M MACs; ONNX Runtime"),
+    ModelSpec("hsmt4ft-s2w", "s2w", 3,
+              "faster HSMT4FT (beyond the paper): stride-2 4x4 first conv, wider middle (8-24-24), ~0.38 M MACs"),
     ModelSpec("hsmt4ft-narrow", "narrow", 3,
               "faster HSMT4FT (beyond the paper): SimpleConv with 8 instead of 16 middle channels; ONNX Runtime"),
+)}
+
+
+@dataclass(frozen=True)
+class FrameSpec:
+    """A whole-frame detector (paper Sec. III-E, Fig. 7): a network run once over the frame.
+
+    Attributes:
+        name: detector name.
+        model: stem of the ONNX file it serves (``models/MODEL.onnx``): the patch model's
+            own file for the fully convolutional stacks (their ONNX has dynamic H, W), or
+            a dedicated whole-frame export.
+        base: the catalogue model whose weights it runs.
+        stride: the map's stride in pixels (window (j, i) has its top-left at
+            (stride*j, stride*i)); None = read it from the model's manifest.
+        description: one line for ``markerbench list``.
+        defaults: option defaults that differ from the shared ones (``frame_detector.FRAME_OPTIONS``),
+            chosen by measurement (benchmarks/frame_accuracy.py).
+    """
+
+    name: str
+    model: str
+    base: str
+    stride: int | None
+    description: str
+    defaults: tuple[tuple[str, object], ...] = ()
+
+
+FRAME_SPECS: dict[str, FrameSpec] = {s.name: s for s in (
+    FrameSpec("hsmt4ft-frame", "hsmt4ft", "hsmt4ft", 1,
+              "HSMT4FT run once over the whole frame (valid convs, dynamic H x W ONNX): every 24x24 window at "
+              "stride 1, peak NMS, confidence-weighted refinement"),
+    FrameSpec("hsmt4ft-s2-frame", "hsmt4ft-s2", "hsmt4ft-s2", 2,
+              "faster HSMT4FT (stride-2 first conv) run once over the whole frame: 24x24 windows at stride 2, "
+              "peak NMS, confidence-weighted refinement"),
+    FrameSpec("mixed-centroid-frame", "mixed-centroid-frame", "mixed-centroid", None,
+              "Mixed Centroid as a whole-frame network (convs over the frame, pooled soft centroids per 24x24 "
+              "window, FC layers as 1x1 convs); peak NMS, confidence-weighted refinement", (("refine", "centred"),)),
 )}
 
 

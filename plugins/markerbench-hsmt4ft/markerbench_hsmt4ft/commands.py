@@ -40,6 +40,8 @@ def add_commands(subparsers: Any) -> None:
     t.add_argument("--lr-decay-start", type=int, default=None, metavar="EPOCH",
                    help="cosine-decay the learning rate from this epoch to --lr-final at --epochs (may be set on --resume)")
     t.add_argument("--lr-final", type=float, default=1e-5, help="learning rate at the last epoch of the decay (1e-5)")
+    t.add_argument("--lr-peak", type=float, default=None,
+                   help="learning rate where the decay starts (default --lr): a warm restart when resuming")
     t.add_argument("--patience", type=int, default=10, help="early-stopping patience in epochs (10)")
     t.add_argument("--seed", type=int, default=0, help="initialisation, shuffling and augmentation seed (0)")
     t.add_argument("--threads", type=int, default=1, help="torch threads (default 1: the machine is shared)")
@@ -73,6 +75,12 @@ def add_commands(subparsers: Any) -> None:
     e.add_argument("--eval-dataset", default=None, help="evaluation dataset (default: the training dataset)")
     e.add_argument("--baseline", default="corner-subpix", help="detector timed in the same run (corner-subpix)")
     e.add_argument("--threads", type=int, default=None, help="ONNX Runtime / OpenCV threads for the evaluation")
+    e.add_argument("--frame", action="store_true",
+                   help="write the whole-frame network instead (paper Fig. 7): for mixed-centroid, "
+                        "models/mixed-centroid-frame.onnx + .json from --work's best.pt; hsmt4ft and hsmt4ft-s2 need "
+                        "none (their ONNX has dynamic H, W)")
+    e.add_argument("--frame-stride", type=int, default=2, metavar="S",
+                   help="--frame: the window stride of the whole-frame map in px (default 2)")
     e.set_defaults(handler=cmd_export)
 
 
@@ -89,7 +97,8 @@ def cmd_train(args: argparse.Namespace) -> int:
                           resume=args.resume, fresh=args.fresh, init_from=args.init_from, curriculum=args.curriculum,
                           checkpoint_minutes=args.checkpoint_minutes, time_limit_minutes=args.time_limit_minutes,
                           heatmap_weight=args.heatmap_weight, progress=args.progress,
-                          lr_decay_start=args.lr_decay_start, lr_final=args.lr_final)
+                          lr_decay_start=args.lr_decay_start, lr_final=args.lr_final,
+                          lr_peak=args.lr_peak)
         train(cfg)
     except (FileExistsError, FileNotFoundError, ValueError) as exc:
         print(f"markerbench train: error: {exc}", file=sys.stderr)
@@ -101,6 +110,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     if not _have_training_deps():
         print(f"markerbench export: {NEEDS_EXTRA}", file=sys.stderr)
         return EXIT_USAGE
+    if getattr(args, "frame", False):
+        return _export_frame(args)
     from .training.export import export
 
     try:
@@ -112,3 +123,25 @@ def cmd_export(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     failed = [n for n, m in manifests.items() if (m.get("test_metrics") or {}).get("status") == "failed"]
     return 1 if failed else 0
+
+
+def _export_frame(args: argparse.Namespace) -> int:
+    from .catalog import FRAME_SPECS
+    from .training.export import FRAME_EXPORTS, export_frame
+
+    if args.model not in FRAME_EXPORTS:
+        served = [s.name for s in FRAME_SPECS.values() if s.model == args.model]
+        if served:
+            print(f"markerbench export: {', '.join(served)} serves models/{args.model}.onnx directly (dynamic H, W); "
+                  f"nothing to export: `markerbench export {args.model}` writes that file")
+            return 0
+        print(f"markerbench export: error: no whole-frame network for {args.model} "
+              f"(have: {', '.join(FRAME_EXPORTS)})", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        export_frame(args.model, work=args.work, models_dir=args.models_dir, stride=args.frame_stride,
+                     threads=args.threads)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"markerbench export: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    return 0

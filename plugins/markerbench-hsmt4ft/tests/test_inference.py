@@ -98,13 +98,16 @@ def test_choose_batch_size_picks_the_fastest():
 
 @pytest.mark.parametrize("name", sorted(SHIPPED))
 def test_every_shipped_model_has_a_manifest(name):
-    man = json.loads((MODELS_DIR / f"{name}.json").read_text())
-    for key in ("dataset", "training", "batch_size", "onnx_sha256", "export"):
-        assert key in man, f"{name}.json lacks {key}"
-    assert man["dataset"]["name"] and man["training"]["seed"] is not None
+    """Each detector's model file has a manifest (a whole-frame detector may serve a patch model's file)."""
     import hashlib
 
-    assert hashlib.sha256((MODELS_DIR / f"{name}.onnx").read_bytes()).hexdigest() == man["onnx_sha256"]
+    path = SHIPPED[name].model_path
+    man = json.loads(path.with_suffix(".json").read_text())
+    keys = ("export", "onnx_sha256", "dataset") + (() if man.get("frame") else ("training", "batch_size"))
+    for key in keys:
+        assert key in man, f"{path.with_suffix('.json').name} lacks {key}"
+    assert man["dataset"]["name"]
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == man["onnx_sha256"]
 
 
 def test_train_without_torch_says_how_to_install(monkeypatch, capsys):

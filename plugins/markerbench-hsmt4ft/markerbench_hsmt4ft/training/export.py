@@ -284,3 +284,213 @@ def evaluate_models(manifests: dict[str, dict[str, Any]], models_dir: Path, data
 
 def _fmt(v: Any, fmt: str = ".4f") -> str:
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
+
+
+# --------------------------------------------------------------------------------------
+# Whole-frame models (paper Sec. III-E, Fig. 7)
+
+#: Catalogue models with a dedicated whole-frame export, and the file it writes. The
+#: valid-convolution stacks (hsmt4ft, hsmt4ft-s2) need none: their own ONNX file has
+#: dynamic H, W and the whole-frame detectors serve it directly.
+FRAME_EXPORTS = {"mixed-centroid": "mixed-centroid-frame"}
+DEFAULT_FRAME_STRIDE = 2
+#: Frame sizes on which the exported file is checked against torch (odd sizes included).
+FRAME_CHECK_SHAPES = ((24, 24), (24, 40), (40, 56), (61, 83), (97, 130))
+
+
+def export_frame_onnx(frame: nn.Module, path: Path, opset: int = OPSET) -> None:
+    """torch.onnx.export of a whole-frame module: dynamic batch, H and W (>= 24)."""
+    frame.eval()
+    x = torch.rand(1, 1, 48, 64)
+    shapes = {0: torch.export.Dim("batch", min=1, max=1 << 10),
+              2: torch.export.Dim("height", min=PATCH, max=1 << 14),
+              3: torch.export.Dim("width", min=PATCH, max=1 << 14)}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    prog = torch.onnx.export(frame, (x,), None, input_names=["image"], output_names=["xyp"], opset_version=opset,
+                             dynamo=True, dynamic_shapes=(shapes,), external_data=False, optimize=True,
+                             verbose=False)
+    prog.save(str(path), external_data=False)
+
+
+def padding_effect(patch_model: MixedCentroid, frame: nn.Module, n: int = 256, seed: int = 0,
+                   pad: int | None = None) -> dict[str, float]:
+    """How much the frame model's real neighbourhood moves the outputs (vs the patch model's zero padding).
+
+    ``n`` easy markers (``sample_easy``) are rendered exactly in a (24 + 2 pad)^2 canvas,
+    so the 24x24 crop at (pad, pad) is a training-like patch and the pixels around it are
+    the marker's real surroundings (its background, the rest of a large disc). The patch
+    model sees the crop (zero padding inside it); the frame model's window at (pad, pad)
+    sees the same pixels with their real neighbours. Returns the max and mean of the
+    position difference (px) and of |dP|, and each one's RMSE against the truth.
+    """
+    from markerbench.synthetic.distributions import sample_easy
+    from markerbench.synthetic.render import render_batch
+
+    s = int(frame.stride)
+    pad = pad if pad is not None else s * -(-PATCH // s)  # >= 24 and a multiple of the stride
+    rng = np.random.default_rng(seed)
+    params, _ = sample_easy(rng, n)
+    params.x = params.x + pad
+    params.y = params.y + pad
+    size = PATCH + 2 * pad
+    big = np.clip(np.rint(render_batch(params, (size, size))), 0, 255).astype(np.float32) / 255.0
+    crop = big[:, pad : pad + PATCH, pad : pad + PATCH]
+    if pad % s:
+        raise ValueError(f"pad {pad} must be a multiple of the stride {s}")
+    with torch.no_grad():
+        p = patch_model(torch.from_numpy(crop[:, None])).numpy().astype(np.float64)
+        f = frame(torch.from_numpy(big[:, None])).numpy().astype(np.float64)[:, :, pad // s, pad // s]
+    truth = np.stack([params.x - pad, params.y - pad], axis=1)
+    pp, fp = p[:, :2] * PATCH - 0.5, f[:, :2] * PATCH - 0.5
+    dpos = np.hypot(*(fp - pp).T)
+    rmse = lambda e: float(np.sqrt(np.mean(np.sum(e ** 2, axis=1) / 2)))  # noqa: E731  (rmse_axis)
+    return {"n": n, "max_position_diff_px": float(dpos.max()), "mean_position_diff_px": float(dpos.mean()),
+            "max_abs_dP": float(np.abs(f[:, 2] - p[:, 2]).max()), "mean_abs_dP": float(np.abs(f[:, 2] - p[:, 2]).mean()),
+            "patch_rmse_axis_px": rmse(pp - truth), "frame_window_rmse_axis_px": rmse(fp - truth)}
+
+
+def verify_frame(patch_model: MixedCentroid, frame: nn.Module, path: Path, real: np.ndarray,
+                 tol: float = MAX_DIFF) -> dict[str, float]:
+    """Max abs differences of the whole-frame ONNX file against its definitions.
+
+    * ``patch_*``: on a 24x24 input (one window; the frame's zero padding is the patch's)
+      the frame model equals the patch model (real and random patches);
+    * ``torch_HxW``: ONNX Runtime vs the torch frame module on random frames;
+    * ``windows_HxW``: ONNX Runtime vs :func:`frame_models.window_reference` (the conv
+      stack over the frame, then the patch model's own per-window code on every window).
+    """
+    from .frame_models import window_reference
+
+    sess = make_session(path, 1)
+    name = sess.get_inputs()[0].name
+    rng = np.random.default_rng(0)
+    out: dict[str, float] = {}
+    for key, x in (("patch_real", real), ("patch_random", rng.random((37, 1, PATCH, PATCH), dtype=np.float32))):
+        got = sess.run(None, {name: x})[0]
+        with torch.no_grad():
+            ref = patch_model(torch.from_numpy(x)).numpy()
+        if got.shape != (len(x), 3, 1, 1):
+            raise AssertionError(f"{path.name}: a 24x24 input gave a map of shape {got.shape}")
+        out[key] = float(np.abs(got[:, :, 0, 0].astype(np.float64) - ref).max())
+    for h, w in FRAME_CHECK_SHAPES:
+        x = rng.random((2, 1, h, w), dtype=np.float32)
+        got = sess.run(None, {name: x})[0].astype(np.float64)
+        with torch.no_grad():
+            ref = frame(torch.from_numpy(x)).numpy()
+        win = window_reference(patch_model, torch.from_numpy(x), int(frame.stride)).numpy()
+        if got.shape != ref.shape or got.shape != win.shape:
+            raise AssertionError(f"{path.name} {h}x{w}: ONNX map {got.shape}, torch {ref.shape}, windows {win.shape}")
+        out[f"torch_{h}x{w}"] = float(np.abs(got - ref).max())
+        out[f"windows_{h}x{w}"] = float(np.abs(got - win).max())
+    worst = max(out.values())
+    print(f"{path.name}: max |onnx - reference| = {worst:.2e} ({', '.join(f'{k} {v:.1e}' for k, v in out.items())})",
+          flush=True)
+    if not worst < tol:
+        raise AssertionError(f"{path.name}: the whole-frame ONNX differs from its reference by {worst:.3e} (> {tol})")
+    return out
+
+
+def frame_rate(path: Path, shape: tuple[int, int] = (480, 640), threads: int | None = None,
+               repeats: int = 5) -> float:
+    """Frames/s of one ONNX Runtime run per frame (network only), median of ``repeats``."""
+    sess = make_session(path, threads)
+    name = sess.get_inputs()[0].name
+    x = np.random.default_rng(0).random((1, 1, *shape), dtype=np.float32)
+    sess.run(None, {name: x})
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        sess.run(None, {name: x})
+        times.append(time.perf_counter() - t0)
+    return 1.0 / float(np.median(times))
+
+
+def _display_path(p: Path) -> str:
+    """``p`` relative to the working directory when it lies under it (manifests hold no machine paths)."""
+    try:
+        return str(Path(p).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(p)
+
+
+def load_checkpoint(model_name: str, work: str | Path | None) -> tuple[nn.Module, dict[str, Any], Path]:
+    work = Path(work) if work else DEFAULT_WORK / model_name
+    best = work / "best.pt"
+    if not best.exists():
+        raise FileNotFoundError(f"{best} not found: run `markerbench train {model_name}` first (or pass --work)")
+    ck = torch.load(best, map_location="cpu", weights_only=False)
+    model = build(model_name)
+    model.load_state_dict(ck["model"])
+    model.eval()
+    return model, ck, best
+
+
+def export_frame(model_name: str = "mixed-centroid", work: str | Path | None = None,
+                 models_dir: str | Path | None = None, stride: int = DEFAULT_FRAME_STRIDE,
+                 threads: int | None = None) -> dict[str, Any]:
+    """Write the whole-frame ONNX file of ``model_name`` (+ manifest) from its ``best.pt``; return the manifest.
+
+    ``markerbench export mixed-centroid --frame [--frame-stride S]`` calls this, so the
+    file can be regenerated whenever the checkpoint is retrained.
+    """
+    from .frame_models import MixedCentroidFrame, numeric_range
+
+    if model_name not in FRAME_EXPORTS:
+        raise ValueError(f"no dedicated whole-frame export for {model_name!r} (have: {', '.join(FRAME_EXPORTS)}); "
+                         "hsmt4ft and hsmt4ft-s2 are served whole-frame from their own ONNX files")
+    if not 1 <= int(stride) <= PATCH:
+        raise ValueError(f"stride {stride}: expected 1..{PATCH}")
+    models_dir = Path(models_dir) if models_dir else MODELS_DIR
+    model, ck, best = load_checkpoint(model_name, work)
+    frame = MixedCentroidFrame(model, stride).eval()
+    rng_bound = numeric_range(model)
+    if rng_bound >= 87.0:
+        print(f"warning: conv3's output range bound is {rng_bound:.1f} (>= 87): exp(h - frame max) may underflow in "
+              "a window far below the frame's maximum (then clamped, not NaN); see frame_models.numeric_range",
+              flush=True)
+    fname = FRAME_EXPORTS[model_name]
+    path = onnx_path(fname, models_dir)
+    t0 = time.perf_counter()
+    export_frame_onnx(frame, path)
+    cfg = ck["config"]
+    real = real_samples(cfg["dataset"], 256)
+    diffs = verify_frame(model, frame, path, real)
+    pad = padding_effect(model, frame)
+    print(f"{path.name}: real neighbourhood vs the patch model's zero padding: position diff max "
+          f"{pad['max_position_diff_px']:.3f} px, mean {pad['mean_position_diff_px']:.3f} px; |dP| max "
+          f"{pad['max_abs_dP']:.3f}; rmse_axis patch {pad['patch_rmse_axis_px']:.4f} px, frame window "
+          f"{pad['frame_window_rmse_axis_px']:.4f} px", flush=True)
+    fps = frame_rate(path, (480, 640), threads)
+    print(f"{path.name}: {fps:.1f} frames/s at 640x480 (network only, threads={threads})", flush=True)
+    import onnxruntime
+
+    man = {
+        "name": fname, "variant": "fp32", "base_model": model_name, "arch": SPECS[model_name].arch, "frame": True,
+        "stride": int(stride), "window": PATCH,
+        "convention": f"output map (B, 3, H', W'), H' = (H - 24) // {stride} + 1: window (j, i) has its top-left at "
+                      f"({stride}*j, {stride}*i); x_px = {stride}*j + x*24 - 0.5, y_px = {stride}*i + y*24 - 0.5 "
+                      "(the patch model's sigmoid pixel-edge units inside the window); third output = confidence P",
+        "padding": "the patch model zero-pads each 24x24 patch ('same' convs); here the convs run once over the frame, "
+                   "so a window's features within 6 px of its border use the real neighbouring pixels (zero padding "
+                   "only at the frame border). On a 24x24 input the two are the same network.",
+        "numerics": {"exp_reference": "per-channel maximum over the frame (window sums are invariant to it)",
+                     "conv3_output_range_bound": round(rng_bound, 3), "window_sum_floor": 1e-30},
+        "input": {"name": "image", "shape": ["batch", 1, "height", "width"], "dtype": "float32",
+                  "scale": "uint8 / 255"},
+        "output": {"name": "xyp", "shape": ["batch", 3, "h'", "w'"]},
+        "checkpoint": {"path": _display_path(best), "sha256": sha256(best), "epoch": ck.get("epoch"), "val": ck.get("val"),
+                       "git_commit_trained": ck.get("git_commit"), "samples_seen": ck.get("samples_seen")},
+        "dataset": {"name": cfg["dataset"], "version": ck.get("dataset_version")},
+        "git_commit_exported": git_commit(), "torch_version": torch.__version__,
+        "onnxruntime_version": onnxruntime.__version__, "opset": OPSET,
+        "macs_per_pixel": int(sum(c.in_channels * c.out_channels * c.kernel_size[0] * c.kernel_size[1]
+                                  for c in (model.conv1, model.conv2, model.conv3))),
+        "export": {"max_abs_diff": diffs, "dynamic_axes": ["batch", "height", "width"],
+                   "seconds": round(time.perf_counter() - t0, 1)},
+        "padding_effect": pad,
+        "frames_per_s_640x480_network_only": round(fps, 2), "threads": threads,
+    }
+    man["onnx_sha256"], man["onnx_bytes"] = sha256(path), path.stat().st_size
+    manifest_path(fname, models_dir).write_text(json.dumps(man, indent=2) + "\n")
+    print(f"wrote {path} and {manifest_path(fname, models_dir).name}", flush=True)
+    return man

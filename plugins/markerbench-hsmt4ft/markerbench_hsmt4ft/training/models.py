@@ -206,6 +206,9 @@ def build(name: str) -> nn.Module:
     if arch == "s2":
         # 24 -(4x4, stride 2)-> 11 -(5x5)-> 7 -(5x5)-> 3 -(3x3)-> 1
         return ConvStack([1, 8, 16, 16, 3], [4, 5, 5, 3], strides=[2, 1, 1, 1])
+    if arch == "s2w":
+        # s2 with 24 instead of 16 middle channels: more capacity at ~1.6x the MACs
+        return ConvStack([1, 8, 24, 24, 3], [4, 5, 5, 3], strides=[2, 1, 1, 1])
     if arch == "heatmap":
         return HeatmapNet()
     if arch == "centroid":

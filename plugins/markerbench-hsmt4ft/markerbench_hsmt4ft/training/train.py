@@ -67,6 +67,9 @@ class TrainConfig:
     # the paper's, leaves the validation RMSE bouncing by +-30 % from epoch to epoch).
     lr_decay_start: int | None = None
     lr_final: float = 1e-5
+    # The decay's starting rate (default ``lr``): a second, lower cycle on resume
+    # (a warm restart after the first decay has converged).
+    lr_peak: float | None = None
     progress: bool = True
     stop_after_steps: int | None = None  # for tests: behave as if killed after this many steps
 
@@ -221,7 +224,8 @@ class Trainer:
         if start is None or epoch < start or cfg.epochs <= start:
             return cfg.lr
         t = min(1.0, (epoch - start) / max(cfg.epochs - 1 - start, 1))
-        return cfg.lr_final + 0.5 * (cfg.lr - cfg.lr_final) * (1.0 + math.cos(math.pi * t))
+        peak = cfg.lr if cfg.lr_peak is None else cfg.lr_peak
+        return cfg.lr_final + 0.5 * (peak - cfg.lr_final) * (1.0 + math.cos(math.pi * t))
 
     def checkpoint(self) -> None:
         _save({"config": asdict(self.cfg), "model": self.model.state_dict(), "optimizer": self.opt.state_dict(),

@@ -1,0 +1,275 @@
+"""The whole-frame detectors (paper Sec. III-E, Fig. 7): accuracy on rendered frames, NMS, sizes, ONNX vs torch.
+
+Frames come from ``frame_scenes.random_frame``: markers rendered exactly (box filter,
+markerbench.synthetic.render_batch) into the frame at known sub-pixel centres.
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import markerbench_hsmt4ft
+from markerbench_hsmt4ft.catalog import FRAME_SPECS, MODELS_DIR
+from markerbench_hsmt4ft.frame_detector import _max_filter, decode_map, shipped_frame_detectors
+from markerbench_hsmt4ft.frame_scenes import random_frame
+
+FRAME = {c.name: c for c in shipped_frame_detectors()}
+NAMES = sorted(FRAME)
+PLUGIN_ROOT = Path(__file__).resolve().parent.parent
+CHECKPOINT = PLUGIN_ROOT / "checkpoints" / "mixed-centroid" / "best.pt"
+#: Every marker of the test frames must be found this close. mixed-centroid-frame runs a
+#: patch-trained network whose 'same' padding inside each 24x24 patch becomes real
+#: neighbouring pixels on a frame; that costs it accuracy (see the README), hence its
+#: looser bound until it is trained for whole-frame use.
+TOLERANCE_PX = {"hsmt4ft-frame": 0.5, "hsmt4ft-s2-frame": 0.5, "mixed-centroid-frame": 2.5}
+
+
+@pytest.fixture(scope="module")
+def frames():
+    rng = np.random.default_rng(0)
+    return [random_frame(rng, (120, 160), n=5) for _ in range(3)]
+
+
+@pytest.fixture(scope="module", params=NAMES)
+def det(request):
+    d = FRAME[request.param]()
+    d.set_threads(1)
+    return d
+
+
+def test_registered_with_frame_mode():
+    names = {c.name: c for c in markerbench_hsmt4ft.register_detectors()}
+    assert "hsmt4ft-frame" in names and "hsmt4ft-s2-frame" in names and "mixed-centroid-frame" in names
+    for n in FRAME_SPECS:
+        assert names[n].modes == frozenset({"frame"}) and names[n].input_shape is None
+    assert names["hsmt4ft-frame"].stride == 1 and names["hsmt4ft-s2-frame"].stride == 2
+    assert names["mixed-centroid-frame"].stride == json.loads((MODELS_DIR / "mixed-centroid-frame.json").read_text())["stride"]
+
+
+def test_every_marker_found_no_duplicates(det, frames):
+    tol = TOLERANCE_PX[det.name]
+    worst = 0.0
+    for image, truth in frames:
+        assert len(truth) == 5
+        out = det.detect(image)
+        assert out.xy.dtype == np.float64 and out.score.shape == (len(out),)
+        for p in truth:
+            d = np.hypot(*(out.xy - p).T)
+            i = int(np.argmin(d))
+            assert d[i] <= tol, f"{det.name}: marker at {p.round(3)} nearest detection {d[i]:.3f} px away"
+            assert out.score[i] >= 0.5, f"{det.name}: marker at {p.round(3)} scored only {out.score[i]:.3f}"
+            worst = max(worst, float(d[i]))
+        # no two detections within 4 px (the matching radius): no duplicates at any threshold
+        if len(out) > 1:
+            pair = np.hypot(*(out.xy[:, None] - out.xy[None]).transpose(2, 0, 1))
+            pair[np.diag_indices(len(out))] = np.inf
+            assert pair.min() >= 4.0, f"{det.name}: two detections {pair.min():.2f} px apart"
+    print(f"{det.name}: max error {worst:.3f} px over {sum(len(t) for _, t in frames)} markers")
+
+
+@pytest.mark.xfail(reason="mixed-centroid-frame: patch-trained zero padding vs real neighbours (README)", strict=False)
+def test_mixed_centroid_frame_within_half_a_pixel(frames):
+    if "mixed-centroid-frame" not in FRAME:
+        pytest.skip("models/mixed-centroid-frame.onnx not exported")
+    d = FRAME["mixed-centroid-frame"]()
+    for image, truth in frames:
+        out = d.detect(image)
+        assert all(np.hypot(*(out.xy - p).T).min() <= 0.5 for p in truth)
+
+
+def test_blank_frames_give_no_confident_detection(det):
+    for value in (0, 90, 128, 255):
+        out = det.detect(np.full((120, 160), value, np.uint8))
+        assert not (out.score >= 0.5).any(), f"{det.name}: {int((out.score >= 0.5).sum())} detections on a {value} frame"
+
+
+@pytest.mark.parametrize("shape", [(24, 24), (25, 37), (121, 163), (24, 100), (101, 24)])
+def test_odd_sizes_do_not_crash(det, shape):
+    im = np.random.default_rng(1).integers(0, 256, shape, dtype=np.uint8)
+    out = det.detect(im)
+    assert np.isfinite(out.xy).all() and np.isfinite(out.score).all()
+    assert len(det.detect_batch(np.stack([im, im]))) == 2
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (8, 8), (23, 100), (100, 23), (23, 23)])
+def test_smaller_than_a_window_is_empty(det, shape):
+    assert len(det.detect(np.zeros(shape, np.uint8))) == 0
+    assert [len(d) for d in det.detect_batch(np.zeros((2, *shape), np.uint8))] == [0, 0]
+
+
+def test_batch_and_mixed_sizes(det, frames):
+    ims = [f[0] for f in frames]
+    single = [det.detect(im) for im in ims]
+    for got in (det.detect_batch(np.stack(ims)), det.detect_batch(ims + [ims[0][:50, :70]])[:3]):
+        for a, b in zip(single, got):
+            assert len(a) == len(b) and np.allclose(a.xy, b.xy, atol=1e-4) and np.allclose(a.score, b.score, atol=1e-4)
+
+
+def test_map_equals_the_patch_model_on_every_window():
+    """Valid convolutions: the whole-frame map at (j, i) is the patch model on that window."""
+    from markerbench_hsmt4ft.onnx_detector import shipped_detectors
+
+    patch = {c.name: c for c in shipped_detectors()}
+    rng = np.random.default_rng(2)
+    image, _ = random_frame(rng, (61, 75), n=2)
+    x = (image.astype(np.float32) / 255.0)[None, None]
+    for name in ("hsmt4ft-frame", "hsmt4ft-s2-frame"):
+        if name not in FRAME:
+            continue
+        f = FRAME[name]()
+        base = patch[FRAME_SPECS[name].base]()
+        m = f.run_map(x)[0]
+        s = f.stride
+        ii, jj = np.meshgrid(np.arange(m.shape[1]), np.arange(m.shape[2]), indexing="ij")
+        crops = np.stack([x[0, 0, s * i : s * i + 24, s * j : s * j + 24] for i, j in zip(ii.ravel(), jj.ravel())])
+        ref = base.run_raw(crops[:, None].astype(np.float32))
+        assert np.abs(ref - m.reshape(3, -1).T).max() < 1e-5
+
+
+def test_decode_nms_and_refinement():
+    """A synthetic map: two markers seen by many windows, saturated confidences, a weak blob."""
+    h, w = 40, 60
+    out = np.zeros((3, h, w))
+    truth = [(20.3, 15.6), (45.1, 30.2)]
+    for tx, ty in truth:
+        for i in range(h):
+            for j in range(w):
+                lx, ly = tx - j, ty - i
+                if 4 <= lx <= 19 and 4 <= ly <= 19:
+                    out[0, i, j] = (lx + 0.5 + 0.05 * np.sin(i + j)) / 24  # noisy predictions
+                    out[1, i, j] = (ly + 0.5 + 0.05 * np.cos(i - j)) / 24
+                    out[2, i, j] = 1.0  # saturated
+    out[2, 0, 0], out[0, 0, 0], out[1, 0, 0] = 0.2, 0.5, 0.5
+    for refine in ("peak", "cluster", "centred"):
+        d = decode_map(out, 1, refine=refine)
+        strong = d.xy[d.score >= 0.5]
+        assert len(strong) == 2, (refine, d.xy, d.score)
+        for p in truth:
+            assert np.hypot(*(strong - p).T).min() < (0.1 if refine != "peak" else 0.2)
+    assert len(decode_map(out, 1, min_confidence=0.3)) == 2  # the 0.2 blob is below the floor
+    assert len(decode_map(np.zeros((3, 0, 5)), 1)) == 0
+    a = np.random.default_rng(0).random((7, 9))
+    ref = np.array([[a[max(0, i - 2) : i + 3, max(0, j - 2) : j + 3].max() for j in range(9)] for i in range(7)])
+    assert np.array_equal(_max_filter(a, 2), ref)
+
+
+@pytest.mark.skipif("hsmt4ft-frame" not in FRAME, reason="models/hsmt4ft.onnx not exported")
+def test_frame_inference_never_imports_torch():
+    code = (
+        "import sys, numpy as np\n"
+        f"sys.path.insert(0, {str(PLUGIN_ROOT)!r})\n"
+        "import markerbench, markerbench_hsmt4ft\n"
+        "for n in ('hsmt4ft-frame', 'hsmt4ft-s2-frame', 'mixed-centroid-frame'):\n"
+        "    try:\n"
+        "        d = markerbench.get_detector(n)\n"
+        "    except Exception:\n"
+        "        continue\n"
+        "    d.detect(np.full((60, 80), 100, np.uint8)); d.detect_batch(np.zeros((2, 30, 40), np.uint8))\n"
+        "assert 'torch' not in sys.modules, 'torch was imported at inference time'\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and "ok" in out.stdout, out.stderr
+
+
+# ---- the whole-frame Mixed Centroid against its torch definitions (needs the train extra)
+
+def _torch_models():
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("onnx")
+    if not CHECKPOINT.exists():
+        pytest.skip(f"{CHECKPOINT} not present")
+    from markerbench_hsmt4ft.training.export import load_checkpoint, sha256
+    from markerbench_hsmt4ft.training.frame_models import MixedCentroidFrame
+
+    man = json.loads((MODELS_DIR / "mixed-centroid-frame.json").read_text())
+    assert man["checkpoint"]["sha256"] == sha256(CHECKPOINT), (
+        "models/mixed-centroid-frame.onnx was exported from another checkpoint: regenerate it with "
+        "`markerbench export mixed-centroid --frame --work plugins/markerbench-hsmt4ft/checkpoints/mixed-centroid`")
+    model, _, _ = load_checkpoint("mixed-centroid", CHECKPOINT.parent)
+    return torch, model, MixedCentroidFrame(model, man["stride"]).eval(), man
+
+
+@pytest.mark.skipif("mixed-centroid-frame" not in FRAME, reason="models/mixed-centroid-frame.onnx not exported")
+def test_mixed_centroid_frame_onnx_matches_torch():
+    torch, model, frame, man = _torch_models()
+    from markerbench_hsmt4ft.training.frame_models import window_reference
+
+    det = FRAME["mixed-centroid-frame"]()
+    rng = np.random.default_rng(3)
+    # (1) a 24x24 input is one window and the frame's zero padding is the patch's: the patch model exactly
+    patches = np.stack([random_frame(rng, (24, 24), n=1, margin=9.0)[0] for _ in range(8)] +
+                       [rng.integers(0, 256, (24, 24), dtype=np.uint8) for _ in range(4)])
+    x = (patches.astype(np.float32) / 255.0)[:, None]
+    with torch.no_grad():
+        ref = model(torch.from_numpy(x)).numpy()
+    got = det.run_map(x)
+    assert got.shape == (12, 3, 1, 1)
+    d_patch = float(np.abs(got[:, :, 0, 0] - ref).max())
+    # (2) any frame (odd sizes): ONNX == the torch frame module == the patch model's per-window code
+    #     applied to the frame's convolution outputs (real neighbourhood)
+    d_frame = 0.0
+    for shape in ((48, 48), (61, 83), (120, 160)):
+        im, _ = random_frame(rng, shape, n=2)
+        xf = (im.astype(np.float32) / 255.0)[None, None]
+        got = det.run_map(xf)
+        with torch.no_grad():
+            r1 = frame(torch.from_numpy(xf)).numpy()
+        r2 = window_reference(model, torch.from_numpy(xf), man["stride"]).numpy()
+        d_frame = max(d_frame, float(np.abs(got - r1).max()), float(np.abs(got - r2).max()))
+    print(f"mixed-centroid-frame: max |onnx - patch model| on 24x24 inputs {d_patch:.2e}; "
+          f"max |onnx - torch window reference| on frames {d_frame:.2e}")
+    assert d_patch < 1e-5 and d_frame < 1e-4
+
+
+@pytest.mark.skipif("mixed-centroid-frame" not in FRAME, reason="models/mixed-centroid-frame.onnx not exported")
+def test_mixed_centroid_padding_effect_is_bounded():
+    """A marker patch inside its real surroundings (48x48 render): the window over the patch vs the patch model.
+
+    Only the padding differs (zeros inside the patch model, real pixels on the frame), so
+    the difference is the padding effect; it is recorded in the manifest and bounded here.
+    """
+    torch, model, frame, man = _torch_models()
+    from markerbench_hsmt4ft.training.export import padding_effect
+
+    eff = padding_effect(model, frame, n=64)
+    print(f"padding effect: {eff}")
+    assert eff["max_position_diff_px"] < 3.0 and eff["frame_window_rmse_axis_px"] < 1.0
+
+
+def test_export_frame_regenerates_from_the_checkpoint(tmp_path):
+    pytest.importorskip("torch")
+    pytest.importorskip("onnx")
+    if not CHECKPOINT.exists():
+        pytest.skip(f"{CHECKPOINT} not present")
+    from markerbench_hsmt4ft.training.export import export_frame
+
+    man = export_frame("mixed-centroid", work=CHECKPOINT.parent, models_dir=tmp_path, stride=4, threads=1)
+    assert (tmp_path / "mixed-centroid-frame.onnx").exists() and man["stride"] == 4
+    assert max(man["export"]["max_abs_diff"].values()) < 1e-4
+    from markerbench_hsmt4ft.frame_detector import frame_detector_class
+
+    cls = frame_detector_class("mixed-centroid-frame", tmp_path)
+    assert cls.stride == 4
+    im, truth = random_frame(np.random.default_rng(5), (96, 128), n=3)
+    out = cls().detect(im)
+    assert all(np.hypot(*(out.xy - p).T).min() < 4.0 for p in truth)
+
+
+def test_export_frame_command_for_the_valid_conv_stacks(capsys):
+    from markerbench.cli import build_parser
+
+    args = build_parser().parse_args(["export", "hsmt4ft", "--frame"])
+    assert args.frame and args.frame_stride == 2
+    from markerbench_hsmt4ft import commands
+
+    if not commands._have_training_deps():
+        pytest.skip("train extra not installed")
+    assert args.handler(args) == 0
+    assert "hsmt4ft-frame serves models/hsmt4ft.onnx directly" in capsys.readouterr().out
+    args = build_parser().parse_args(["export", "hsmt4ft-wider", "--frame"])
+    assert args.handler(args) == 2
