@@ -120,6 +120,15 @@ class Dataset:
         for chunk in self.iter_chunks(split, n):
             yield from chunk.samples()
 
+    def for_target(self, target: str) -> "Dataset":
+        """This dataset with the ground truth of ``target`` (a Detector.target kind).
+
+        The default is the dataset itself; a dataset that holds several ground-truth sets
+        over the same images (e.g. charuco-synthetic: chessboard corners and ArUco corners)
+        returns the matching view, so each detector is scored on what it detects.
+        """
+        return self
+
     def detector_options(self) -> dict[str, dict[str, Any]]:
         """Options this dataset's targets need, per detector-name pattern (``{"aruco*":
         {"dictionary": "DICT_APRILTAG_36h11"}}``): the run applies them unless the user

@@ -107,6 +107,10 @@ class Detector:
     oracle: ClassVar[bool] = False
     constant_score: ClassVar[bool] = False
     position_tolerance_px: ClassVar[float] = 1.0
+    #: What the detector finds: "x-corner" (saddle points: Secchi centres, chessboard and
+    #: ChArUco corners) or "marker-corner" (the outer corners of square coded markers).
+    #: A frame dataset with several ground-truth sets scores each detector on its kind.
+    target: ClassVar[str] = "x-corner"
 
     def __init__(self, **options: Any) -> None:
         self.config: dict[str, Any] = resolve_options(self.name or type(self).__name__, self.options, options)

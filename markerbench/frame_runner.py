@@ -79,8 +79,12 @@ def frame_timing_pass(det: Detector, dataset: Dataset, settings: RunSettings) ->
 def evaluate_frames(det: Detector, plugin: dict[str, str], dataset: Dataset, settings: RunSettings,
                     progress: ProgressFactory = _no_progress) -> tuple[dict[str, Any], np.ndarray]:
     """One frame-mode results row (DESIGN schema plus ap, pr_curve, counts) and TP errors."""
+    dataset = dataset.for_target(det.target)  # e.g. ArUco corners for marker-corner detectors
     row = base_row(det, plugin, dataset, settings)
     row["mode"] = "frame"
+    row["target"] = det.target
+    if "targets" in dataset.config:
+        row["targets"] = dataset.config["targets"]
     errors = np.zeros(0)
     try:
         det.set_threads(settings.threads)

@@ -132,3 +132,17 @@ def test_frame_defaults_are_frames_not_patches() -> None:
     from markerbench.api import DEFAULT_FRAME_N, default_sizes
 
     assert default_sizes(DotFrames(), "test", None, None) == (DEFAULT_FRAME_N, 50)
+
+
+def test_each_detector_is_scored_on_the_truth_it_detects() -> None:
+    """charuco-synthetic holds chessboard and ArUco corners: marker-corner detectors get the latter."""
+    from markerbench.synthetic.charuco_frames import CharucoSynthetic
+
+    ds = CharucoSynthetic()
+    aruco_view = ds.for_target("marker-corner")
+    assert aruco_view.config["targets"] == "aruco" and ds.for_target("x-corner") is ds
+    a = next(ds.iter_chunks("test", 1))
+    b = next(aruco_view.iter_chunks("test", 1))
+    assert np.array_equal(a.images, b.images)  # same frames, other truth
+    assert not np.array_equal(a.ids[0][:4], b.ids[0][:4]) or len(a.points[0]) != len(b.points[0])
+    assert DotFrames().for_target("marker-corner").name == "dot-frames"  # single-truth datasets: unchanged

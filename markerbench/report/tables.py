@@ -269,6 +269,8 @@ def frame_table(results: Mapping[str, Any]) -> Table:
         Column("Frame size", _get("frame_size"), fmt.text, keep=True),
         Column("By id", lambda r: "yes" if r.get("matched_by_id") else "no", str, keep=True, align="l"),
     ]
+    if len({r.get("targets") for r in result_rows(results)}) > 1:  # e.g. chessboard vs ArUco corners
+        columns.insert(0, Column("Truth", lambda r: r.get("targets") or fmt.DASH, str, keep=True, align="l"))
     return _build(result_rows(results), columns, [BEST_NOTE, FRAME_NOTE])
 
 

@@ -371,6 +371,13 @@ class CharucoSynthetic(FrameDataset):
         self.background(rng, self.shape)
         return board_homography(rng, self.shape, board_model().size)[0]
 
+    def for_target(self, target: str) -> "CharucoSynthetic":
+        """The same frames with ArUco marker corners as truth for marker-corner detectors."""
+        wanted = "aruco" if target == "marker-corner" else "chessboard"
+        if wanted == self.config["targets"]:
+            return self
+        return type(self)(seed=self.seed, **{**self.config, "targets": wanted})
+
     def ground_truth(self, split: str, index: int, targets: str | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(points, ids) of frame ``index`` for ``targets`` (default: this dataset's), without rendering."""
         targets = self.config["targets"] if targets is None else self.options["targets"].coerce(

@@ -148,9 +148,10 @@ class Tracker:
         xy, sc = [], []
         for d, x, y in zip(outs, x0, y0):
             d = validate_detections(self.det.name, d)
-            if len(d):
-                xy.append(d.xy + [x, y])
-                sc.append(d.score)
+            keep = d.score >= self.cfg.threshold  # before merging: clutter needs no dedupe
+            if keep.any():
+                xy.append(d.xy[keep] + [x, y])
+                sc.append(d.score[keep])
         if not xy:
             return Detections.empty()
         return dedupe(Detections(np.concatenate(xy), np.concatenate(sc)), self.cfg.dedupe_px)
@@ -270,13 +271,20 @@ def associate(pred: np.ndarray, det: np.ndarray, gate: float) -> list[tuple[int,
 
 def dedupe(dets: Detections, radius: float) -> Detections:
     """Drop detections within ``radius`` of a higher-scoring one (overlapping ROIs)."""
+    n = len(dets)
+    if n <= 1:
+        return dets
     order = np.argsort(-dets.score, kind="stable")
-    kept: list[int] = []
-    for i in order:
-        if all(np.hypot(*(dets.xy[i] - dets.xy[j])) > radius for j in kept):
-            kept.append(int(i))
-    kept_a = np.array(kept, dtype=int)
-    return Detections(dets.xy[kept_a], dets.score[kept_a])
+    xy = dets.xy[order]
+    near = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1]) <= radius
+    gone = np.zeros(n, dtype=bool)
+    kept = []
+    for i in range(n):  # greedy in score order; each step is one vectorised row
+        if not gone[i]:
+            kept.append(i)
+            gone |= near[i]
+    idx = order[np.array(kept, dtype=int)]
+    return Detections(dets.xy[idx], dets.score[idx])
 
 
 def scene_from_dataset(dataset: Any, split: str) -> Scene | None:

@@ -219,6 +219,7 @@ class ArucoBase(Detector):
     """Shared body: one ArucoDetector per instance, corners as points with ids marker_id*4 + k."""
 
     modes = frozenset({"frame"})
+    target = "marker-corner"
     refinement: ClassVar[int] = cv2.aruco.CORNER_REFINE_NONE
     #: Subtracted from every corner: the refinement's own convention offset (APRILTAG: 0.5).
     convention_offset: ClassVar[float] = 0.0

@@ -1,0 +1,22 @@
+"""The shipped hsmt4ft meets a meaningful bound on a small test set (issue 3).
+
+Full-size figures (32,000 samples, beside corner-subpix) come from `markerbench run`;
+this pins that the committed weights are the trained ones, not a regression.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+import markerbench
+from markerbench_hsmt4ft.catalog import MODELS_DIR
+
+
+@pytest.mark.skipif(not (MODELS_DIR / "hsmt4ft.onnx").exists(), reason="hsmt4ft is not shipped")
+def test_shipped_hsmt4ft_bound_on_2000_samples() -> None:
+    res = markerbench.run(detectors="hsmt4ft", dataset="synthetic-easy", n=2000, tune_n=1000, fps=False,
+                          progress=False, bootstrap=0)
+    row = res.rows[0]
+    assert row["status"] == "ok", row.get("error")
+    assert row["rmse_axis_px"] <= 0.12
+    assert row["f1"] >= 0.98
