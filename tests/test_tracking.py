@@ -179,3 +179,26 @@ def test_lost_markers_trigger_a_rescan() -> None:
     outs.append(tracker.step(np.full_like(frames[3], 20)))  # every marker vanishes for a frame
     outs.append(tracker.step(frames[4]))
     assert not outs[2].scanned and len(outs[3].track_ids) == 0 and outs[4].scanned
+
+
+class CodedBlobs(BlobCentroids):
+    """Returns ids (like ArUco/ChArUco): the id of a spot is its rank along x."""
+
+    name = "coded-blobs"
+
+    def detect(self, image: np.ndarray) -> Detections:
+        d = super().detect(image)
+        order = np.argsort(d.xy[:, 0] * 1000 + d.xy[:, 1])
+        ids = np.empty(len(d), dtype=np.int64)
+        ids[order] = np.arange(len(d))
+        return Detections(d.xy, d.score, ids)
+
+
+def test_coded_detections_are_tracked_by_their_ids() -> None:
+    ds = PlateVideo()
+    tracker = Tracker(CodedBlobs(), TrackerConfig(roi=True, threshold=0.0))
+    outs = [tracker.step(c.images[i]) for c in ds.iter_chunks("test", 5) for i in range(len(c))]
+    assert all(o.scanned for o in outs)  # a code needs the whole marker: always a full scan
+    assert all(o.track_ids.tolist() == list(range(6)) for o in outs)
+    assert np.allclose(outs[3].xy[np.argsort(outs[3].xy[:, 0] * 1000 + outs[3].xy[:, 1])],
+                       outs[3].xy[outs[3].track_ids])

@@ -20,6 +20,8 @@ def register_commands(subparsers: Any) -> None:
     p.add_argument("source", help="dataset name (store-separation, video:PATH, ...) or a video file")
     p.add_argument("--detector", "--detectors", dest="detectors", required=True,
                    help="frame-mode detector(s), comma-separated (e.g. hsmt4ft-frame,shi-tomasi-subpix)")
+    p.add_argument("-O", "--option", action="append", default=[], metavar="DET.KEY=VALUE",
+                   help="detector option, e.g. -O charuco.squares_x=8 (repeatable)")
     p.add_argument("--out", default="reports/track", help="output folder (default reports/track)")
     p.add_argument("--split", default="test", help="dataset split (default test)")
     p.add_argument("--n", type=positive_int, default=None, help="frames to track (default: the whole split/video)")
@@ -41,10 +43,12 @@ def register_commands(subparsers: Any) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from ..cli import _parse_options
     from .outputs import markdown
     from .run import track
 
-    doc = track(args.detectors, args.source, out=args.out, split=args.split, n=args.n, tune_n=args.tune_n,
+    doc = track(args.detectors, args.source, options=_parse_options(args.option), out=args.out, split=args.split,
+                n=args.n, tune_n=args.tune_n,
                 roi=args.roi, roi_size=args.roi_size, gate_px=args.gate, threshold=args.threshold,
                 max_markers=args.max_markers, rescan_every=args.rescan_every, compare_frames=args.compare_frames,
                 threads=args.threads, gif_frames=args.gif_frames, progress=args.progress, seed=args.seed)

@@ -107,7 +107,9 @@ COLUMNS = [("detector", "Detector", "{}"), ("frames", "Frames", "{:d}"), ("f1_pe
            ("id_switches", "ID sw.", "{:d}"), ("fragmentations", "Frag.", "{:d}"), ("rmse_px", "RMSE px", "{:.3f}"),
            ("pose_store_t_mm_median", "Store t err mm (median)", "{:.1f}"),
            ("pose_store_r_deg_median", "Store rot err deg (median)", "{:.2f}"),
-           ("pose_store_frames_solved", "Pose frames", "{}"), ("full_scans", "Full scans", "{:d}"),
+           ("pose_store_frames_solved", "Pose frames", "{}"), ("tracks_started", "Tracks", "{:d}"),
+           ("track_length_median", "Track length (median frames)", "{:.0f}"),
+           ("points_per_frame", "Points/frame", "{:.1f}"), ("full_scans", "Full scans", "{:d}"),
            ("fps_tracking", "Frames/s (ROI)", "{:,.1f}"), ("fps_full_scan", "Frames/s (full scan)", "{:,.1f}"),
            ("roi_speedup", "ROI speed-up", "{:.1f}x")]
 

@@ -95,7 +95,8 @@ def track(detectors: str | Sequence[str], source: str, out: str | Path | None = 
           n: int | None = None, tune_n: int = 10, roi: bool = True, roi_size: int = 64, gate_px: float = 6.0,
           threshold: float | None = None, max_markers: int | None = None, rescan_every: int = 0,
           compare_frames: int = 30, radius: float = 4.0, threads: int | None = None, gif_frames: int = 60,
-          progress: bool | None = None, registry: Registry | None = None, seed: int | None = None) -> dict[str, Any]:
+          progress: bool | None = None, registry: Registry | None = None, seed: int | None = None,
+          options: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
     """Track markers with each detector over ``source`` (a dataset name or a video file)."""
     import cv2
 
@@ -121,8 +122,16 @@ def track(detectors: str | Sequence[str], source: str, out: str | Path | None = 
     if out_path is not None:
         out_path.mkdir(parents=True, exist_ok=True)
     rows = []
+    options = dict(options or {})
+    unknown = sorted(set(options) - set(names))
+    if unknown:
+        raise UsageError(f"options given for detectors not tracked: {', '.join(unknown)}")
+    defaults = ds.detector_options() if ds is not None else {}
+    from ..api import _dataset_defaults
+
     for name in names:
-        det = registry.build_detector(name)
+        cls = registry.detector_entry(name).cls
+        det = registry.build_detector(name, **{**_dataset_defaults(cls, defaults), **options.get(name, {})})
         if "frame" not in det.modes:
             raise UsageError(f"detector {name!r} has no frame mode; tracking runs frame detectors "
                              f"(e.g. hsmt4ft-frame, shi-tomasi-subpix)")
@@ -219,6 +228,7 @@ def _tracking_pass(det: Any, cfg: TrackerConfig, scene: Scene | None, frames: It
                            "fps_tracking": tracker.frames / step_s if step_s > 0 else None,
                            "detect_share": detect_s / step_s if step_s > 0 else None,
                            "tracks_started": len(alive),
+                           "points_per_frame": len(track_rows) / tracker.frames if tracker.frames else None,
                            "track_length_median": float(np.median(list(lengths.values()))) if lengths else None}
     if has_truth:
         res.update(scorer.result())

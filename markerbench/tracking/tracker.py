@@ -102,6 +102,7 @@ class Tracker:
         self.rescan = True
         self.frames = 0
         self.last_found = 0
+        self.coded = False  # set once the detector returns ids (ArUco/ChArUco)
 
     # -- prediction -------------------------------------------------------------------
     def predictions(self, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -162,12 +163,14 @@ class Tracker:
         cfg = self.cfg
         index = self.frames
         keys, pred = self.predictions(frame.shape[:2])
-        scan = (not cfg.roi or self.rescan or (cfg.rescan_every and index % cfg.rescan_every == 0)
+        scan = (not cfg.roi or self.rescan or self.coded or (cfg.rescan_every and index % cfg.rescan_every == 0)
                 or (self.scene is None and not self.tracks))
         td = time.perf_counter()
         dets = self._scan(frame) if scan else self._rois(frame, pred)
         detect_s = time.perf_counter() - td
         keep = dets.score >= cfg.threshold
+        if dets.ids is not None and self.scene is None:
+            return self._coded_step(index, dets, keep, t0, detect_s)
         dxy, dsc = dets.xy[keep], dets.score[keep]
         if scan and cfg.max_markers and len(dsc) > cfg.max_markers:
             top = np.argsort(-dsc, kind="stable")[: cfg.max_markers]
@@ -217,6 +220,28 @@ class Tracker:
         sc = dsc[np.array(matched_det, dtype=int)[order]] if matched_det else np.zeros(0)
         marker_ids = mk if self.scene is not None else np.full(len(mk), -1, dtype=np.int64)
         return FrameOutput(index, mk, marker_ids, xy, sc, bool(scan), poses, int(expected),
+                           time.perf_counter() - t0, detect_s)
+
+    def _coded_step(self, index: int, dets: Detections, keep: np.ndarray, t0: float, detect_s: float) -> FrameOutput:
+        """Coded markers (ArUco, ChArUco ids): the id is the association; a whole marker
+        is needed to decode one, so these detectors always scan the full frame."""
+        self.coded = True
+        ids = dets.ids[keep]  # type: ignore[index]
+        xy, sc = dets.xy[keep], dets.score[keep]
+        first = {}
+        for i in np.argsort(-sc, kind="stable"):  # one point per id: the best-scoring
+            first.setdefault(int(ids[i]), int(i))
+        order = np.array([first[k] for k in sorted(first)], dtype=int)
+        for k in sorted(first):
+            self._update(k, xy[first[k]], index)
+        for k in list(self.tracks):
+            if k not in first:
+                self.tracks[k].missed += 1
+                if self.tracks[k].missed > self.cfg.max_missed:
+                    del self.tracks[k]
+        self.frames += 1
+        keys = np.array(sorted(first), dtype=np.int64)
+        return FrameOutput(index, keys, keys.copy(), xy[order].reshape(-1, 2), sc[order], True, {}, len(keys),
                            time.perf_counter() - t0, detect_s)
 
     def _update(self, key: int, xy: np.ndarray, index: int) -> None:
