@@ -87,6 +87,8 @@ class OnnxPatchDetector(Detector):
 
     model_path: ClassVar[Path]
     spec: ClassVar[ModelSpec]
+    #: Whose manifest holds the measured batch size (the model file's stem by default).
+    manifest_name: ClassVar[str | None] = None
     batch_size: int = DEFAULT_BATCH
     modes: ClassVar[frozenset[str]] = frozenset({"patch"})
     input_shape: ClassVar[tuple[int, int] | None] = (PATCH, PATCH)
@@ -97,7 +99,8 @@ class OnnxPatchDetector(Detector):
         self._session_threads: int | None = None
         self._input = "image"
         self._output = "xyp"
-        self.batch_size = int(read_manifest(self.name, self.model_path.parent).get("batch_size") or DEFAULT_BATCH)
+        manifest = read_manifest(self.manifest_name or self.name, self.model_path.parent)
+        self.batch_size = int(manifest.get("batch_size") or DEFAULT_BATCH)
 
     def set_threads(self, threads: int | None) -> None:
         super().set_threads(threads)
@@ -143,14 +146,53 @@ class OnnxPatchDetector(Detector):
         x = images.astype(np.float32)  # a copy: the caller's images are never touched
         x *= np.float32(1.0 / 255.0)
         x = x.reshape(b, 1, h, w)
-        bs = max(1, int(self.batch_size))
-        out = np.concatenate([self.run_raw(x[i : i + bs]) for i in range(0, b, bs)])
+        out = self.predict(x)
         xy = out[:, :2] * np.array([w, h], dtype=np.float64) - 0.5
         if self.constant_score or out.shape[1] < 3:
             score = np.ones(b)
         else:
             score = out[:, 2]
         return [Detections(xy[i : i + 1], score[i : i + 1]) for i in range(b)]
+
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        """(B, 1, 24, 24) float32 -> (B, C): normalised x, y (pixel-edge units) and confidence."""
+        bs = max(1, int(self.batch_size))
+        return np.concatenate([self.run_raw(x[i : i + bs]) for i in range(0, len(x), bs)])
+
+
+class TtaPatchDetector(OnnxPatchDetector):
+    """Test-time augmentation over the marker's symmetries (beyond the paper).
+
+    A Secchi disk mirrored left-right, top-bottom or both is again a Secchi disk, so
+    the network sees the patch four ways; each prediction is mapped back (a mirrored
+    normalised x is 1 - x) and the four are averaged, as is the confidence. Errors that
+    are not mirror-symmetric (the network's own biases and much of its variance) cancel;
+    it costs four network passes per patch.
+    """
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        b = len(x)
+        views = np.concatenate([x, x[..., ::-1], x[..., ::-1, :], x[..., ::-1, ::-1]])
+        out = super().predict(np.ascontiguousarray(views)).reshape(4, b, -1)
+        out[1, :, 0] = 1.0 - out[1, :, 0]
+        out[2, :, 1] = 1.0 - out[2, :, 1]
+        out[3, :, :2] = 1.0 - out[3, :, :2]
+        return out.mean(axis=0)
+
+
+#: Shipped fp32 models also served with test-time augmentation, as ``NAME-tta``.
+TTA_MODELS = ("hsmt4ft", "hsmt4ft-s2", "mixed-centroid")
+
+
+def tta_detector_class(base: str, models_dir: Path | None = None) -> type[TtaPatchDetector]:
+    plain = detector_class(base, models_dir)
+    name = f"{base}-tta"
+    desc = f"{plain.description} [test-time augmentation: 4 mirror views averaged, 4x the network passes]"
+    attrs = {"name": name, "description": desc, "manifest_name": base, "__module__": __name__,
+             "__doc__": f"{desc}. Model file: {plain.model_path.name}."}
+    cls_name = "".join(p.capitalize() for p in name.split("-")) + "Detector"
+    return type(cls_name, (TtaPatchDetector, plain), attrs)
 
 
 def detector_class(name: str, models_dir: Path | None = None) -> type[OnnxPatchDetector]:
@@ -185,4 +227,7 @@ def shipped_detectors(models_dir: Path | None = None) -> list[type[OnnxPatchDete
     """One class per model file present (a model not exported yet is simply absent)."""
     from .catalog import all_names
 
-    return [detector_class(n, models_dir) for n in all_names() if onnx_path(n, models_dir).exists()]
+    plain = [detector_class(n, models_dir) for n in all_names() if onnx_path(n, models_dir).exists()]
+    tta = [tta_detector_class(n, models_dir) for n in TTA_MODELS
+           if onnx_path(n, models_dir).exists() and not spec_of(n).raw_input]  # mirroring breaks a Bayer phase
+    return [*plain, *tta]

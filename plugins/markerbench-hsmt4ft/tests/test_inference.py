@@ -71,7 +71,31 @@ def test_missing_model_is_an_absence(tmp_path):
     if "hsmt4ft" in SHIPPED:
         shutil.copy(MODELS_DIR / "hsmt4ft.onnx", tmp_path / "hsmt4ft-s2.onnx")
         names = [c.name for c in shipped_detectors(tmp_path)]
-        assert names == ["hsmt4ft-s2"]
+        assert names == ["hsmt4ft-s2", "hsmt4ft-s2-tta"]  # the model and its test-time-augmented view
+
+
+def test_tta_averages_the_four_mirror_views():
+    """A model whose x is biased by +d reads x - d through a mirror: the mean cancels it."""
+    from markerbench_hsmt4ft.onnx_detector import TtaPatchDetector
+
+    class Fake(TtaPatchDetector):
+        name = "fake-tta"
+        model_path = MODELS_DIR / "absent.onnx"
+
+        def __init__(self):
+            self.batch_size = 4
+
+        def run_raw(self, x):
+            # "finds" the brightest column/row, plus a +0.1 normalised bias on x
+            col = x[:, 0].mean(axis=1).argmax(axis=1)
+            row = x[:, 0].mean(axis=2).argmax(axis=1)
+            return np.stack([(col + 0.5) / 24 + 0.1, (row + 0.5) / 24, np.full(len(x), 0.9)], axis=1)
+
+    img = np.zeros((1, 1, 24, 24), np.float32)
+    img[0, 0, :, 5] = 1.0
+    img[0, 0, 17, :] = 1.0
+    out = Fake().predict(img)
+    assert np.allclose(out[0], [(5 + 0.5) / 24, (17 + 0.5) / 24, 0.9])  # bias cancelled, position kept
 
 
 def test_catalogue_names():
