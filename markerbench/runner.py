@@ -202,6 +202,22 @@ METRIC_KEYS = ("n_samples", "n_positive", "rmse_px", "rmse_axis_px", "median_err
                "recall", "f1", "accuracy", "threshold", "fps_single", "fps_batch")
 
 
+#: fp32 peak of this class of machine (2 cores with AVX2 FMA at ~3.5 GHz: 2 x 2 x 8 x 2 x 3.5),
+#: the issue's figure; a fraction of it says how well a network uses the CPU.
+FP32_PEAK_GFLOPS = 224.0
+
+
+def effective_gflops(det: Detector, row: dict[str, Any]) -> dict[str, Any]:
+    """2 x multiply-adds x images/s for networks that declare their MACs (``macs_per_image``)."""
+    macs = getattr(det, "macs_per_image", None)
+    rates = [r for r in (row.get("fps_single"), row.get("fps_batch")) if r]
+    if not macs or not rates:
+        return {}
+    g = 2.0 * macs * max(rates) / 1e9
+    return {"macs_per_image": int(macs), "gflops_effective": g, "peak_fraction": g / FP32_PEAK_GFLOPS,
+            "peak_gflops_assumed": FP32_PEAK_GFLOPS}
+
+
 def base_row(det: Detector, plugin: dict[str, str], dataset: Dataset, settings: RunSettings,
              where: str = "in-process") -> dict[str, Any]:
     """A results row before any metric: who, on what, how (metrics None, status ok)."""
@@ -250,6 +266,7 @@ def evaluate(det: Detector, plugin: dict[str, str], dataset: Dataset, settings: 
         errors = scorer.errors_sample()
         if settings.fps:
             row.update(timing_pass(det, dataset, settings))
+            row.update(effective_gflops(det, row))
     except Exception as exc:  # a misbehaving detector is a failed row, never a crashed run
         fail_row(row, exc)
         errors = np.zeros(0)

@@ -297,7 +297,11 @@ def extended_table(results: Mapping[str, Any]) -> Table:
         Column("Threads", _get("threads"), fmt.integer, keep=True),
         Column("Status", lambda r: r, _status, keep=True, align="l"),
     ]
+    if any(r.get("gflops_effective") for r in result_rows(results)):
+        columns.insert(-2, Column("GFLOP/s (peak)", lambda r: r, _gflops, keep=True))
     table = _build(result_rows(results), columns, [BEST_NOTE])
+    if any(r.get("gflops_effective") for r in result_rows(results)):
+        table.notes.append(GFLOPS_NOTE)
     # The FPS columns format the whole row, so bold them by hand.
     _bold_fps(table, result_rows(results))
     return table
@@ -317,6 +321,17 @@ def _bold_fps(table: Table, rows: Sequence[Mapping[str, Any]]) -> None:
             if (len(values) >= 2 and x is not None and is_ok(row) and not row.get("oracle")
                     and fmt.fps(x) == fmt.fps(max(values))):
                 table.rows[i][j].bold = True
+
+
+GFLOPS_NOTE = ("GFLOP/s (peak): 2 x the network's multiply-adds per image x the best FPS, and its share of an "
+               "assumed fp32 peak of 224 GFLOP/s for both cores (AVX2 FMA); networks only.")
+
+
+def _gflops(row: Mapping[str, Any]) -> str:
+    g = fmt.number(row.get("gflops_effective"))
+    if g is None:
+        return fmt.DASH
+    return f"{g:.1f} ({100 * (fmt.number(row.get('peak_fraction')) or 0):.0f} %)"
 
 
 def _n_pos(value: tuple[Any, Any]) -> str:

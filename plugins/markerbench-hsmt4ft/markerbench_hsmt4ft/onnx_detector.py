@@ -89,6 +89,8 @@ class OnnxPatchDetector(Detector):
     spec: ClassVar[ModelSpec]
     #: Whose manifest holds the measured batch size (the model file's stem by default).
     manifest_name: ClassVar[str | None] = None
+    #: Network passes per image (test-time augmentation runs several).
+    views: ClassVar[int] = 1
     batch_size: int = DEFAULT_BATCH
     modes: ClassVar[frozenset[str]] = frozenset({"patch"})
     input_shape: ClassVar[tuple[int, int] | None] = (PATCH, PATCH)
@@ -101,6 +103,9 @@ class OnnxPatchDetector(Detector):
         self._output = "xyp"
         manifest = read_manifest(self.manifest_name or self.name, self.model_path.parent)
         self.batch_size = int(manifest.get("batch_size") or DEFAULT_BATCH)
+        macs = manifest.get("macs_per_patch")
+        #: network multiply-adds per image, for the report's effective GFLOP/s
+        self.macs_per_image = int(macs) * self.views if macs else None
 
     def set_threads(self, threads: int | None) -> None:
         super().set_threads(threads)
@@ -170,6 +175,8 @@ class TtaPatchDetector(OnnxPatchDetector):
     are not mirror-symmetric (the network's own biases and much of its variance) cancel;
     it costs four network passes per patch.
     """
+
+    views: ClassVar[int] = 4
 
     def predict(self, x: np.ndarray) -> np.ndarray:
         b = len(x)
