@@ -93,7 +93,8 @@ def load_dictionary_file(path: str) -> cv2.aruco.Dictionary:
 
 def dictionary_file_option() -> Option:
     return Option("", "custom dictionary: an OpenCV YAML file (nmarkers, markersize, marker_i bit strings, as "
-                  "opencv_contrib's tutorial_dict.yml); overrides `dictionary` when set", type=str, search=None)
+                  "opencv_contrib's tutorial_dict.yml); overrides `dictionary` when set. Not searched: it names the "
+                  "markers in the scene", type=str, search=None)
 
 
 def make_dictionary(config: dict[str, Any]) -> cv2.aruco.Dictionary:

@@ -201,3 +201,24 @@ def test_frame_subpix_score_choices():
     for score in ("symmetry", "min-eig", "response"):
         got = ShiTomasiSubpix(score=score).detect(img)
         assert len(got) >= 48 and np.all(np.isfinite(got.score)) and np.all(np.diff(got.score) <= 0)
+
+
+def test_dictionary_file_loads_a_custom_dictionary(tmp_path):
+    """An OpenCV YAML dictionary (opencv_contrib's tutorial_dict.yml format) decodes its markers."""
+    from markerbench_opencv.aruco import load_dictionary_file
+
+    ref = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
+    bits = [cv2.aruco.Dictionary.getBitsFromByteList(ref.bytesList[i : i + 1], 4) for i in range(3)]
+    lines = ["%YAML:1.0", "nmarkers: 3", "markersize: 4"]
+    lines += [f'marker_{i}: "{"".join(str(int(b)) for b in m.ravel())}"' for i, m in enumerate(bits)]
+    path = tmp_path / "dict.yml"
+    path.write_text("\n".join(lines) + "\n")
+    d = load_dictionary_file(str(path))
+    img = cv2.copyMakeBorder(cv2.aruco.generateImageMarker(d, 2, 120), 40, 40, 40, 40, cv2.BORDER_CONSTANT,
+                             value=255)
+    det = markerbench.get_detector("aruco-contour", dictionary_file=str(path))
+    out = det.detect(img)
+    assert sorted(out.ids.tolist()) == [8, 9, 10, 11]  # marker 2, corners 0..3
+    (tmp_path / "bad.yml").write_text("%YAML:1.0\nnmarkers: 1\nmarkersize: 4\nmarker_0: \"0101\"\n")
+    with pytest.raises(markerbench.errors.UsageError, match="marker_0 must be 16"):
+        load_dictionary_file(str(tmp_path / "bad.yml"))
