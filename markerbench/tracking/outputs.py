@@ -68,9 +68,9 @@ def trajectory_plot(path: Path, pose_csv: Path, title: str) -> Path | None:
     frame = np.array([int(r["frame"]) for r in rows])
     est_t = np.array([[float(r[f"tvec_{a}"]) for a in "xyz"] for r in rows])
     has_true = rows[0]["true_tvec_x"] != ""
-    fig = Figure(figsize=(11, 6))
+    fig = Figure(figsize=(15, 5.5))
     FigureCanvasAgg(fig)
-    ax_t, ax_r = fig.subplots(1, 2)
+    ax_t, ax_r, ax_e = fig.subplots(1, 3)
 
     def euler(rvecs: np.ndarray) -> np.ndarray:
         out = []
@@ -90,11 +90,21 @@ def trajectory_plot(path: Path, pose_csv: Path, title: str) -> Path | None:
         for j, axis in enumerate("xyz"):
             ax_t.plot(frame, true_t[:, j] * 1000, "k--", linewidth=0.8, label="truth" if j == 0 else None)
             ax_r.plot(frame, true_r[:, j], "k--", linewidth=0.8, label="truth" if j == 0 else None)
+        from .pose import rotation_error_deg
+
+        est_rv = np.array([[float(r[f"rvec_{a}"]) for a in "xyz"] for r in rows])
+        true_rv = np.array([[float(r[f"true_rvec_{a}"]) for a in "xyz"] for r in rows])
+        ax_e.plot(frame, np.linalg.norm(est_t - true_t, axis=1) * 1000, label="translation error (mm)")
+        ax_e2 = ax_e.twinx()
+        ax_e2.plot(frame, [rotation_error_deg(a, b) for a, b in zip(est_rv, true_rv)], color="tab:red",
+                   linewidth=0.9, label="rotation error (deg)")
+        ax_e2.set_ylabel("rotation error (deg)", color="tab:red")
+    ax_e.set(xlabel="frame", ylabel="translation error (mm)", title="Pose error per frame")
     ax_t.set(xlabel="frame", ylabel="camera-from-store translation (mm)", title="Store translation")
     ax_r.set(xlabel="frame", ylabel="camera-from-store rotation, RQ Euler angles (deg)", title="Store rotation")
-    for ax in (ax_t, ax_r):
+    for ax in (ax_t, ax_r, ax_e):
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, loc="upper left")
     fig.suptitle(title)
     fig.tight_layout()
     buf = io.BytesIO()
