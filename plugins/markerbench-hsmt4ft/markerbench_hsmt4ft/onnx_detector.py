@@ -190,6 +190,10 @@ class TtaPatchDetector(OnnxPatchDetector):
 
 #: Shipped fp32 models also served with test-time augmentation, as ``NAME-tta``.
 TTA_MODELS = ("hsmt4ft", "hsmt4ft-s2", "mixed-centroid")
+#: Models served only through their mirror average: mixed-centroid's single pass fails the
+#: contract's coordinate check (mean offset (-0.10, -0.30) px on the 8 supersampled markers,
+#: `markerbench check-plugin`), a bias the four mirror views cancel (mixed-centroid-tta passes).
+TTA_ONLY = ("mixed-centroid",)
 
 
 def tta_detector_class(base: str, models_dir: Path | None = None) -> type[TtaPatchDetector]:
@@ -234,7 +238,8 @@ def shipped_detectors(models_dir: Path | None = None) -> list[type[OnnxPatchDete
     """One class per model file present (a model not exported yet is simply absent)."""
     from .catalog import all_names
 
-    plain = [detector_class(n, models_dir) for n in all_names() if onnx_path(n, models_dir).exists()]
+    plain = [detector_class(n, models_dir) for n in all_names()
+             if onnx_path(n, models_dir).exists() and n not in TTA_ONLY]
     tta = [tta_detector_class(n, models_dir) for n in TTA_MODELS
            if onnx_path(n, models_dir).exists() and not spec_of(n).raw_input]  # mirroring breaks a Bayer phase
     return [*plain, *tta]
