@@ -23,7 +23,7 @@ import numpy as np
 
 from .dataset import Dataset
 from .detector import Detector
-from .runner import TIMING_WHERE, RunSettings, call_detector, fail_row, oracle_hints, timed_calls
+from .runner import TIMING_WHERE, RunSettings, call_detector, effective_gflops, fail_row, oracle_hints, timed_calls
 
 DEFAULT_ROUNDS = 11
 #: Before each detector's timed calls in a round: wait until the process's other threads
@@ -109,6 +109,7 @@ def interleaved_timing(dets: Sequence[Detector], rows: Sequence[dict[str, Any]],
                     "fps_batch": float(q["batch"][1]), "fps_batch_iqr": float(q["batch"][2] - q["batch"][0]),
                     "batch_size": bs, "timing_images": len(images), "timing_repeats": len(single),
                     "timing_where": TIMING_WHERE, "timing_protocol": f"interleaved, {len(single)} rounds"})
+        row.update(effective_gflops(det, row))
         if base is not None:
             bs_single, bs_batch = (np.asarray(r) for r in rates[base])
             row.update({"fps_ratio_baseline": baseline,
