@@ -43,7 +43,7 @@ from markerbench import Detections, Detector
 from markerbench.options import Option
 
 from .catalog import FRAME_SPECS, MODELS_DIR, PATCH, FrameSpec, manifest_path, onnx_path
-from .onnx_detector import make_session
+from .onnx_detector import LazySession
 
 #: Pixels per ONNX Runtime call when frames of one size are batched.
 MAX_BATCH_PIXELS = 1 << 21
@@ -197,7 +197,7 @@ def read_frame_manifest(spec: FrameSpec, models_dir: Path | None = None) -> dict
         return {}
 
 
-class OnnxFrameDetector(Detector):
+class OnnxFrameDetector(LazySession, Detector):
     """Base of the whole-frame CNN detectors: one fully convolutional ONNX model, any frame size."""
 
     model_path: ClassVar[Path]
@@ -207,27 +207,6 @@ class OnnxFrameDetector(Detector):
     input_shape: ClassVar[tuple[int, int] | None] = None
     options = FRAME_OPTIONS
     batch_size: int = 1
-
-    def __init__(self, **options: Any) -> None:
-        super().__init__(**options)
-        self._session: Any = None
-        self._session_threads: int | None = None
-        self._input = "image"
-        self._output = "xyp"
-
-    def set_threads(self, threads: int | None) -> None:
-        super().set_threads(threads)
-        if self._session is not None and threads != self._session_threads:
-            self._session = None
-
-    @property
-    def session(self) -> Any:
-        if self._session is None:
-            self._session = make_session(self.model_path, self.threads)
-            self._session_threads = self.threads
-            self._input = self._session.get_inputs()[0].name
-            self._output = self._session.get_outputs()[0].name
-        return self._session
 
     def run_map(self, x: np.ndarray) -> np.ndarray:
         """float32 (B, 1, H, W) in [0, 1] -> (B, 3, H', W') window map."""

@@ -78,7 +78,33 @@ def read_manifest(name: str, models_dir: Path | None = None) -> dict[str, Any]:
         return {}
 
 
-class OnnxPatchDetector(Detector):
+class LazySession:
+    """An ONNX Runtime session for ``model_path``, made on first use and remade when
+    ``set_threads`` changes the thread count (shared by the patch and frame detectors)."""
+
+    model_path: ClassVar[Path]
+    threads: int | None
+    _session: Any = None
+    _session_threads: int | None = None
+    _input: str = "image"
+    _output: str = "xyp"
+
+    def set_threads(self, threads: int | None) -> None:
+        super().set_threads(threads)  # type: ignore[misc]
+        if self._session is not None and threads != self._session_threads:
+            self._session = None  # rebuilt lazily with the new thread count
+
+    @property
+    def session(self) -> Any:
+        if self._session is None:
+            self._session = make_session(self.model_path, self.threads)
+            self._session_threads = self.threads
+            self._input = self._session.get_inputs()[0].name
+            self._output = self._session.get_outputs()[0].name
+        return self._session
+
+
+class OnnxPatchDetector(LazySession, Detector):
     """Base of the CNN detectors: a 24x24 patch model in an ONNX file.
 
     Subclasses set ``model_path`` (and the usual Detector class attributes). The session
@@ -97,29 +123,11 @@ class OnnxPatchDetector(Detector):
 
     def __init__(self, **options: Any) -> None:
         super().__init__(**options)
-        self._session: Any = None
-        self._session_threads: int | None = None
-        self._input = "image"
-        self._output = "xyp"
         manifest = read_manifest(self.manifest_name or self.name, self.model_path.parent)
         self.batch_size = int(manifest.get("batch_size") or DEFAULT_BATCH)
         macs = manifest.get("macs_per_patch")
         #: network multiply-adds per image, for the report's effective GFLOP/s
         self.macs_per_image = int(macs) * self.views if macs else None
-
-    def set_threads(self, threads: int | None) -> None:
-        super().set_threads(threads)
-        if self._session is not None and threads != self._session_threads:
-            self._session = None  # rebuilt lazily with the new thread count
-
-    @property
-    def session(self) -> Any:
-        if self._session is None:
-            self._session = make_session(self.model_path, self.threads)
-            self._session_threads = self.threads
-            self._input = self._session.get_inputs()[0].name
-            self._output = self._session.get_outputs()[0].name
-        return self._session
 
     def run_raw(self, x: np.ndarray) -> np.ndarray:
         """float32 (B,1,24,24) in [0,1] -> (B, C) network outputs."""
