@@ -30,7 +30,6 @@ SHA-256 over the annotation file and every image's bytes.
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
 import math
@@ -41,7 +40,7 @@ import numpy as np
 
 from .errors import DatasetError
 from .options import Option
-from .user_datasets import METADATA_FILE, UserDataset, common_options, hash_unit, load_metadata
+from .user_datasets import METADATA_FILE, UserDataset, annotation_rows, common_options, hash_unit, load_metadata
 
 CSV_NAME = "annotations.csv"
 JSON_NAME = "annotations.json"
@@ -155,28 +154,8 @@ class FolderDataset(UserDataset):
 
     def _parse_csv(self, path: Path) -> dict[str, _Entry]:
         entries: dict[str, _Entry] = {}
-        try:
-            f = path.open(newline="", encoding="utf-8-sig")
-        except OSError as exc:
-            raise DatasetError(f"{path}: cannot read: {exc}") from None
-        with f:
-            reader = csv.reader(f)
-            try:
-                header = next(reader, None)
-                while header is not None and not any(c.strip() for c in header):
-                    header = next(reader, None)
-                cols = [c.strip().lower() for c in header] if header is not None else []
-                if header is None or sorted(cols) not in (["file", "x", "y"], ["file", "id", "x", "y"]):
-                    got = "an empty file" if header is None else repr(",".join(header))
-                    raise DatasetError(f"{path} line {reader.line_num or 1}: bad header: expected file,x,y or "
-                                       f"file,x,y,id (one row per marker centre), got {got}")
-                pos = {c: cols.index(c) for c in cols}
-                for row in reader:
-                    self._csv_row(path, reader.line_num, row, pos, entries)
-            except UnicodeDecodeError as exc:
-                raise DatasetError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-            except csv.Error as exc:
-                raise DatasetError(f"{path} line {reader.line_num}: {exc}") from None
+        for line, row, pos in annotation_rows(path, "file", "one row per marker centre"):
+            self._csv_row(path, line, row, pos, entries)
         return entries
 
     def _csv_row(self, path: Path, line: int, row: list[str], pos: dict[str, int], entries: dict[str, _Entry]) -> None:

@@ -39,6 +39,7 @@ Common to both kinds:
 
 from __future__ import annotations
 
+import csv
 import hashlib
 import json
 import math
@@ -116,6 +117,34 @@ def parse_fractions(owner: str, text: str) -> tuple[float, float, float]:
 def hash_unit(key: str) -> float:
     """A stable number in [0, 1) from a string (the first 8 bytes of its SHA-256)."""
     return int.from_bytes(hashlib.sha256(key.encode("utf-8")).digest()[:8], "big") / 2.0**64
+
+
+def annotation_rows(path: Path, key: str, hint: str) -> Iterator[tuple[int, list[str], dict[str, int]]]:
+    """The rows of an annotation CSV with header ``KEY,x,y[,id]`` (any column order) as
+    (line number, cells, column positions); a bad header, non-UTF-8 text or broken CSV
+    raises DatasetError naming the file and line."""
+    try:
+        f = path.open(newline="", encoding="utf-8-sig")
+    except OSError as exc:
+        raise DatasetError(f"{path}: cannot read: {exc}") from None
+    with f:
+        reader = csv.reader(f)
+        try:
+            header = next(reader, None)
+            while header is not None and not any(c.strip() for c in header):
+                header = next(reader, None)
+            cols = [c.strip().lower() for c in header] if header is not None else []
+            if header is None or sorted(cols) not in (sorted([key, "x", "y"]), sorted([key, "id", "x", "y"])):
+                got = "an empty file" if header is None else repr(",".join(header))
+                raise DatasetError(f"{path} line {reader.line_num or 1}: bad header: expected {key},x,y or "
+                                   f"{key},x,y,id ({hint}), got {got}")
+            pos = {c: cols.index(c) for c in cols}
+            for row in reader:
+                yield reader.line_num, row, pos
+        except UnicodeDecodeError as exc:
+            raise DatasetError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+        except csv.Error as exc:
+            raise DatasetError(f"{path} line {reader.line_num}: {exc}") from None
 
 
 def load_metadata(path: Path) -> dict[str, Any]:

@@ -24,7 +24,6 @@ size and its first and last MiB.
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import math
 from pathlib import Path
@@ -35,7 +34,8 @@ import numpy as np
 from .dataset import Chunk
 from .errors import DatasetError
 from .options import Option
-from .user_datasets import MAX_CHUNK_BYTES, METADATA_FILE, UserDataset, common_options, load_metadata, sha256_file
+from .user_datasets import (MAX_CHUNK_BYTES, METADATA_FILE, UserDataset, annotation_rows, common_options, load_metadata,
+                            sha256_file)
 
 FINGERPRINT_BYTES = 2**20
 
@@ -164,38 +164,18 @@ class VideoDataset(UserDataset):
         shift = self.origin_shift
         rows: dict[int, tuple[list[tuple[float, float]], list[int | None], list[str]]] = {}
         bad: set[int] = set()
-        try:
-            f = path.open(newline="", encoding="utf-8-sig")
-        except OSError as exc:
-            raise DatasetError(f"{path}: cannot read: {exc}") from None
-        with f:
-            reader = csv.reader(f)
-            try:
-                header = next(reader, None)
-                while header is not None and not any(c.strip() for c in header):
-                    header = next(reader, None)
-                cols = [c.strip().lower() for c in header] if header is not None else []
-                if header is None or sorted(cols) not in (["frame", "x", "y"], ["frame", "id", "x", "y"]):
-                    got = "an empty file" if header is None else repr(",".join(header))
-                    raise DatasetError(f"{path} line {reader.line_num or 1}: bad header: expected frame,x,y or "
-                                       f"frame,x,y,id (frame = 0-based index), got {got}")
-                pos = {c: cols.index(c) for c in cols}
-                for row in reader:
-                    if not any(c.strip() for c in row):
-                        continue
-                    where = f"{path} line {reader.line_num}"
-                    frame = self._row(where, row, pos, count, (w, h), shift, rows)
-                    if isinstance(frame, str):
-                        self._collector.add(frame)
-                        key = _frame_of(row, pos)
-                        if key is not None:
-                            bad.add(key)
-                        else:
-                            self.skipped_samples += 1
-            except UnicodeDecodeError as exc:
-                raise DatasetError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-            except csv.Error as exc:
-                raise DatasetError(f"{path} line {reader.line_num}: {exc}") from None
+        for line, row, pos in annotation_rows(path, "frame", "frame = 0-based index"):
+            if not any(c.strip() for c in row):
+                continue
+            where = f"{path} line {line}"
+            frame = self._row(where, row, pos, count, (w, h), shift, rows)
+            if isinstance(frame, str):
+                self._collector.add(frame)
+                key = _frame_of(row, pos)
+                if key is not None:
+                    bad.add(key)
+                else:
+                    self.skipped_samples += 1
         has_ids = any(i is not None for _, ids, _ in rows.values() for i in ids)
         if has_ids:
             for frame, (_, ids, wheres) in rows.items():
