@@ -47,6 +47,9 @@ def register_commands(subparsers: Any) -> None:
                    help=f"the detector throughput is measured against (default {d.baseline_detector})")
     p.add_argument("--allow-missing", action="store_true",
                    help="rows of BASE missing from NEW are a warning, not a regression")
+    p.add_argument("--retime", action="store_true",
+                   help="re-time rows whose only regression is throughput (with the baseline, in this process); "
+                        "such a regression stands only if the fresh ratio is past tolerance too")
     p.add_argument("--markdown", type=Path, default=None, metavar="FILE", help="also write the comparison as Markdown")
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the comparison as JSON")
     p.set_defaults(handler=cmd_compare)
@@ -65,6 +68,15 @@ def cmd_compare(args: argparse.Namespace) -> int:
     tol = Tolerances(rmse_rel=args.rmse_rel, f1_abs=args.f1_abs, fps_rel=args.fps_rel,
                      baseline_detector=args.baseline_detector, allow_missing=args.allow_missing)
     result = compare(base.doc, new.doc, tol)
+    if args.retime:
+        from .compare import confirm_fps
+        from .retime import fps_only_rows, retime
+
+        keys = fps_only_rows(result)
+        if keys:
+            print(f"markerbench compare: re-timing {len(keys)} row(s) whose only regression is throughput: "
+                  + ", ".join(f"{k[0]} on {k[1]}" for k in keys), file=sys.stderr)
+            confirm_fps(result, retime(new.doc, keys, tol.baseline_detector))
     print(to_text(result))
     for w in result.warnings:
         print(f"markerbench compare: warning: {w}", file=sys.stderr)

@@ -84,6 +84,12 @@ class Comparison:
     def ok(self) -> bool:
         return not self.regressions
 
+    @property
+    def retimed(self) -> list[str]:
+        """What ``--retime`` decided, per row (empty without it)."""
+        return [f"{r.key}: {n}" for r in self.rows for n in r.notes if "re-timing" in n] + \
+            [f"{r.key}: {m}" for r in self.rows for m in r.regressions if "re-timing" in m]
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "ok": self.ok,
@@ -227,6 +233,36 @@ def compare(base: Mapping[str, Any], new: Mapping[str, Any], tol: Tolerances | N
     return Comparison(rows, warnings, added, missing, tol)
 
 
+def confirm_fps(comparison: Comparison, retimed: Mapping[tuple[str, str, str], Mapping[str, Any]]) -> None:
+    """Keep a throughput regression only if the re-timed ratio (``retime.py``) is past tolerance too.
+
+    ``retimed`` maps row keys to fresh ``{fps_single, fps_batch}`` ratios to the baseline
+    detector. Rows not in it keep their verdict. Each decision is written in the row's notes.
+    """
+    tol = comparison.tolerances
+    for rc in comparison.rows:
+        fresh = retimed.get((rc.detector, rc.dataset, rc.split))
+        if fresh is None:
+            continue
+        kept = []
+        for msg in rc.regressions:
+            k = next((k for k in FPS_KEYS if msg.startswith(f"{k} / ")), None)
+            if k is None:
+                kept.append(msg)
+                continue
+            br = rc.fps_ratios.get(k, (None, None, None))[0]
+            nr = _num(fresh.get(k))
+            rel = nr / br - 1 if br and nr is not None else None
+            if rel is None or rel < -tol.fps_rel:
+                kept.append(msg + (f"; confirmed on re-timing: ratio {nr:.3f} ({rel:+.1%})" if rel is not None
+                                   else "; re-timing gave no ratio"))
+            else:
+                rc.notes.append(f"{k} ratio not reproduced on re-timing: {nr:.3f} ({rel:+.1%} vs BASE), "
+                                "the first figure was timing noise")
+                rc.fps_ratios[k] = (br, nr, rel)
+        rc.regressions = kept
+
+
 def _gate_accuracy(rc: RowComparison, tol: Tolerances) -> None:
     b, n, _ = rc.deltas["rmse_px"]
     if b is not None and n is not None and n > b * (1 + tol.rmse_rel) + 1e-12:
@@ -253,6 +289,8 @@ def to_markdown(c: Comparison) -> str:
              f"f1 −{t.f1_abs:g} (absolute), fps ratio to `{t.baseline_detector}` −{t.fps_rel:.0%} (relative).", ""]
     if c.regressions:
         lines += ["## Regressions", ""] + [f"- {r}" for r in c.regressions] + [""]
+    if c.retimed:
+        lines += ["## Re-timed (throughput regressions checked again)", ""] + [f"- {n}" for n in c.retimed] + [""]
     if c.warnings:
         lines += ["## Warnings", ""] + [f"- {w}" for w in c.warnings] + [""]
     if c.added:
@@ -293,6 +331,8 @@ def to_text(c: Comparison) -> str:
         out.append(f"{name:<28} {r.dataset:<18} {_f(rel, '+.2f'):>8} {_f(f1[2], '+.4f'):>8} {_f(acc[2], '+.4f'):>8} "
                    f"{_f(None if fr is None else fr * 100, '+.1f'):>12}  "
                    f"{'REGRESSION' if r.regressions else r.new_status}")
+    for note in c.retimed:
+        out.append(f"re-timed: {note}")
     for reg in c.regressions:
         out.append(f"REGRESSION: {reg}")
     out.append(f"{'PASS' if c.ok else 'FAIL'}: {len(c.regressions)} regression(s) past tolerance "

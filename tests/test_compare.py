@@ -125,3 +125,54 @@ def test_allow_missing(tmp_path, base_dir):
     res = compare(json.loads((base_dir / "results.json").read_text()),
                   json.loads((new / "results.json").read_text()), Tolerances(allow_missing=True))
     assert res.missing and any("missing" in w for w in res.warnings)
+
+
+def _halve_ratio(row):
+    row["fps_single"] /= 2
+    if row.get("fps_single_ratio") is not None:
+        row["fps_single_ratio"] /= 2
+
+
+def test_confirm_fps_keeps_only_reproduced_throughput_regressions(base_dir):
+    from markerbench.compare import confirm_fps
+
+    doc = json.loads((base_dir / "results.json").read_text())
+    new = copy.deepcopy(doc)
+    harris = next(r for r in new["results"] if r["detector"] == "harris")
+    _halve_ratio(harris)
+    harris["rmse_px"] *= 1.5  # an accuracy regression is never re-timed away
+    oracle = next(r for r in new["results"] if r["detector"] == "corner-subpix-oracle")
+    _halve_ratio(oracle)
+    res = compare(doc, new)
+    assert len(res.regressions) == 3
+    base_ratio = {r.detector: r.fps_ratios["fps_single"][0] for r in res.rows}
+    confirm_fps(res, {("harris", "synthetic-easy", "test"): {"fps_single": base_ratio["harris"] * 0.95},
+                      ("corner-subpix-oracle", "synthetic-easy", "test"):
+                          {"fps_single": base_ratio["corner-subpix-oracle"] * 0.5}})
+    msgs = res.regressions
+    assert len(msgs) == 2, msgs
+    assert any("harris" in m and "rmse_px" in m for m in msgs)
+    assert any("corner-subpix-oracle" in m and "confirmed on re-timing" in m for m in msgs)
+    assert any("harris" in n and "not reproduced" in n for n in res.retimed)
+
+
+def test_compare_retime_reruns_the_timing(tmp_path, base_dir, capsys):
+    # NEW's harris row looks 2x slower than it is (a load burst): re-timing it clears it.
+    noisy = _edit(base_dir, tmp_path / "noisy", lambda doc: _halve_ratio(
+        next(r for r in doc["results"] if r["detector"] == "harris")))
+    assert main(["compare", str(base_dir), str(noisy)]) == 1
+    capsys.readouterr()
+    assert main(["compare", str(base_dir), str(noisy), "--retime"]) == 0
+    out = capsys.readouterr().out
+    assert "not reproduced" in out and "PASS" in out
+
+    # BASE claims harris ran 4x faster than shi-tomasi: NEW (real, about 1x) regresses, and so does the re-timing.
+    def fast_base(doc):
+        row = next(r for r in doc["results"] if r["detector"] == "harris")
+        row["fps_single"] *= 4
+        if row.get("fps_single_ratio") is not None:
+            row["fps_single_ratio"] *= 4
+    base = _edit(base_dir, tmp_path / "fast-base", fast_base)
+    assert main(["compare", str(base), str(base_dir), "--retime"]) == 1
+    out = capsys.readouterr().out
+    assert "confirmed on re-timing" in out and "FAIL" in out

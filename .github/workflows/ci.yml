@@ -55,7 +55,7 @@ jobs:
       - name: Regression gate against reports/reference
         run: |
           rc=0
-          markerbench compare reports/reference "$REPORT_DIR" --markdown "$REPORT_DIR/compare.md" \
+          markerbench compare reports/reference "$REPORT_DIR" --retime --markdown "$REPORT_DIR/compare.md" \
             --json "$REPORT_DIR/compare.json" || rc=$?
           if [ -f "$REPORT_DIR/compare.md" ]; then cat "$REPORT_DIR/compare.md" >> "$GITHUB_STEP_SUMMARY"; fi
           exit "$rc"

@@ -42,6 +42,8 @@ def add_commands(subparsers: Any) -> None:
     t.add_argument("--lr-final", type=float, default=1e-5, help="learning rate at the last epoch of the decay (1e-5)")
     t.add_argument("--lr-peak", type=float, default=None,
                    help="learning rate where the decay starts (default --lr): a warm restart when resuming")
+    t.add_argument("--ema", type=float, default=None, metavar="DECAY",
+                   help="validate and save an exponential moving average of the weights (decay per step, e.g. 0.999)")
     t.add_argument("--patience", type=int, default=10, help="early-stopping patience in epochs (10)")
     t.add_argument("--seed", type=int, default=0, help="initialisation, shuffling and augmentation seed (0)")
     t.add_argument("--threads", type=int, default=1, help="torch threads (default 1: the machine is shared)")
@@ -98,7 +100,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                           checkpoint_minutes=args.checkpoint_minutes, time_limit_minutes=args.time_limit_minutes,
                           heatmap_weight=args.heatmap_weight, progress=args.progress,
                           lr_decay_start=args.lr_decay_start, lr_final=args.lr_final,
-                          lr_peak=args.lr_peak)
+                          lr_peak=args.lr_peak, ema=args.ema)
         train(cfg)
     except (FileExistsError, FileNotFoundError, ValueError) as exc:
         print(f"markerbench train: error: {exc}", file=sys.stderr)

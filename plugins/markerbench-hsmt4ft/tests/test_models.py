@@ -93,6 +93,19 @@ def test_transfer_copies_weights_and_grows_the_last_layer():
     assert len(M.transfer(hm, src.state_dict())) == 12
 
 
+def test_transfer_widens_a_narrow_stack_without_changing_its_function():
+    torch.manual_seed(2)
+    src, dst = M.build("hsmt4ft"), M.build("hsmt4ft-wider")
+    assert len(M.transfer(dst, src.state_dict())) == 12
+    x = torch.rand(16, 1, 24, 24)
+    with torch.no_grad():
+        assert float((src(x) - dst(x)).abs().max()) < 1e-5
+    # the copies of a channel get unequal shares of the next layer's weight (symmetry broken)
+    w1 = dst.convs[1].weight  # (32, 64, 5, 5): input channels 4.. are copies of 0..3
+    assert w1.shape[1] == 64 and not torch.allclose(w1[:, 0], w1[:, 4:].mean(1))
+    assert M.widen(M.build("hsmt4ft-s2"), src.state_dict()) == []  # different depth/kernels: no widening
+
+
 def _cfg(tmp, **kw):
     from markerbench_hsmt4ft.training.train import TrainConfig
 
@@ -142,6 +155,24 @@ def test_training_resumes_exactly(tmp_path):
         train(_cfg(straight))
     with pytest.raises(ValueError):
         train(_cfg(straight, resume=True, batch_size=8))
+
+
+def test_ema_weights_are_validated_saved_and_resumed(tmp_path):
+    from markerbench_hsmt4ft.training.train import Trainer, train
+
+    straight, killed = tmp_path / "a", tmp_path / "b"
+    train(_cfg(straight, ema=0.9, epochs=1))  # one epoch: best.pt is that epoch's end, as last.pt
+    last, best = _state(straight), torch.load(straight / "best.pt", weights_only=False)
+    ema = {k[len("module."):]: v for k, v in last["ema"].items() if k.startswith("module.")}
+    assert set(ema) == set(last["model"])
+    assert any(not torch.equal(ema[k], last["model"][k]) for k in ema)  # the average is not the raw weights
+    assert all(torch.equal(best["model"][k], ema[k]) for k in ema)  # best.pt holds the averaged weights
+    train(_cfg(killed, ema=0.9, epochs=1, stop_after_steps=4))
+    train(_cfg(killed, ema=0.9, epochs=1, resume=True))
+    again = _state(killed)
+    assert all(torch.equal(again["ema"][k], last["ema"][k]) for k in last["ema"])
+    with pytest.raises(ValueError, match="ema"):
+        Trainer(_cfg(tmp_path / "c", ema=1.5)).setup()
 
 
 def test_init_from_a_trained_position_net(tmp_path):

@@ -248,8 +248,15 @@ def transfer(dst: nn.Module, src_state: dict[str, torch.Tensor]) -> list[str]:
 
     Equal shapes are copied; a last layer that grows from 2 to 3 outputs gets its first
     two output channels copied (the confidence channel keeps its fresh init). The heatmap
-    net's trunk matches names with the ``trunk.`` prefix.
+    net's trunk matches names with the ``trunk.`` prefix. A narrower stack of the same
+    depth and kernels is widened function-preservingly instead (``widen``).
     """
+    if isinstance(dst, ConvStack):
+        names = {k for k in dst.state_dict() if k.startswith("convs.")}
+        if any(k in src_state and src_state[k].shape != v.shape for k, v in dst.state_dict().items() if k in names):
+            widened = widen(dst, src_state)
+            if widened:
+                return widened
     own = dst.state_dict()
     copied = []
     for key, value in src_state.items():
@@ -267,3 +274,39 @@ def transfer(dst: nn.Module, src_state: dict[str, torch.Tensor]) -> list[str]:
             break
     dst.load_state_dict(own)
     return copied
+
+
+def widen(dst: nn.Module, src_state: dict[str, torch.Tensor], seed: int = 0) -> list[str]:
+    """Function-preserving widening (Net2WiderNet, Chen et al. 2016) of a narrower ConvStack.
+
+    For stacks with the same depth and kernels whose layers are at least as wide as the
+    source's (hsmt4ft -> hsmt4ft-wider): new output channel j of a layer copies source
+    channel g(j) (g the identity on the first channels, random beyond), and the next layer
+    splits each source channel's input weight among its copies in random positive shares
+    that sum to 1, so the wide net computes the narrow one's function exactly (Leaky ReLU
+    acts per channel) while the unequal shares give the copies different gradients, which
+    breaks their symmetry without the output drift of added noise. Returns the names
+    written; [] if the stacks do not correspond.
+    """
+    own = dst.state_dict()
+    names = sorted({k.rsplit(".", 1)[0] for k in own if k.startswith("convs.")}, key=lambda s: int(s.split(".")[1]))
+    if not names or any(f"{n}.weight" not in src_state for n in names) or f"convs.{len(names)}.weight" in src_state:
+        return []
+    gen = torch.Generator().manual_seed(seed)
+    written: list[str] = []
+    in_map, in_share = torch.arange(1), torch.ones(1)  # the image: one channel, not replicated
+    for n in names:
+        w_src, b_src = src_state[f"{n}.weight"], src_state[f"{n}.bias"]
+        w_dst = own[f"{n}.weight"]
+        if w_dst.shape[2:] != w_src.shape[2:] or w_dst.shape[0] < w_src.shape[0] or w_dst.shape[1] != len(in_map):
+            return []
+        out_src = w_src.shape[0]
+        out_map = torch.cat([torch.arange(out_src), torch.randint(out_src, (w_dst.shape[0] - out_src,), generator=gen)])
+        own[f"{n}.weight"] = w_src[out_map][:, in_map] * in_share.view(1, -1, 1, 1).to(w_src.dtype)
+        own[f"{n}.bias"] = b_src[out_map].clone()
+        written += [f"{n}.weight", f"{n}.bias"]
+        raw = 0.5 + torch.rand(len(out_map), generator=gen)  # shares of the next layer's input weight
+        total = torch.zeros(out_src).index_add_(0, out_map, raw)
+        in_map, in_share = out_map, raw / total[out_map]
+    dst.load_state_dict(own)
+    return written

@@ -70,6 +70,10 @@ class TrainConfig:
     # The decay's starting rate (default ``lr``): a second, lower cycle on resume
     # (a warm restart after the first decay has converged).
     lr_peak: float | None = None
+    # Exponential moving average of the weights (decay per step, e.g. 0.999): validation,
+    # early stopping and best.pt use the averaged weights, which bounce far less than the
+    # raw ones; may be switched on when resuming (the average starts from the current weights).
+    ema: float | None = None
     progress: bool = True
     stop_after_steps: int | None = None  # for tests: behave as if killed after this many steps
 
@@ -177,6 +181,15 @@ class Trainer:
             if not copied:
                 raise ValueError(f"--init-from {src}: no weights matched {cfg.model}")
             self.transfer_note = {"from": str(src), "model": ck.get("config", {}).get("model"), "copied": copied}
+        self.ema = None
+        if cfg.ema:
+            if not 0.0 < cfg.ema < 1.0:
+                raise ValueError(f"--ema {cfg.ema}: the decay must lie in (0, 1), e.g. 0.999")
+            from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
+            self.ema = AveragedModel(self.model, multi_avg_fn=get_ema_multi_avg_fn(cfg.ema))
+            if last.exists() and not cfg.fresh and ck.get("ema") is not None:
+                self.ema.load_state_dict(ck["ema"])
         self.val = D.validation_set(self.ds, cfg.val_n, self.positives_only)
         if tuple(self.val.x.shape[-2:]) != (PATCH, PATCH):
             raise ValueError(f"dataset {cfg.dataset} has {tuple(self.val.x.shape[-2:])} images; the HSMT4FT models "
@@ -193,14 +206,20 @@ class Trainer:
             return loss + self.cfg.heatmap_weight * hl, parts
         return eq3_loss(self.model.logits(b.x), b.xy, b.p, area, self.linear_xy)
 
+    @property
+    def eval_model(self) -> torch.nn.Module:
+        """The weights validated and saved as best: the moving average when --ema is on."""
+        return self.model if self.ema is None else self.ema.module
+
     @torch.no_grad()
     def validate(self) -> dict[str, float]:
-        self.model.eval()
+        model = self.eval_model
+        model.eval()
         tot, pos, bce, sq, npos, correct = 0.0, 0.0, 0.0, 0.0, 0, 0
         n = len(self.val.x)
         for s in range(0, n, 2048):
             b = D.Batch(*(getattr(self.val, f)[s : s + 2048] for f in ("x", "xy", "p", "xy_px")))
-            logits = self.model.logits(b.x)
+            logits = model.logits(b.x)
             loss, parts = eq3_loss(logits, b.xy, b.p, b.x.shape[-1] * b.x.shape[-2], self.linear_xy)
             k = len(b.x)
             weight = int(parts["n_pos"]) if self.positives_only else k
@@ -212,7 +231,7 @@ class Trainer:
             if logits.shape[1] >= 3:
                 correct += int(((logits[:, 2] > 0) == (b.p > 0.5)).sum())
         denom = max(npos, 1) if self.positives_only else n
-        self.model.train()
+        model.train()
         return {"val_loss": tot / denom, "val_pos": pos / denom, "val_bce": bce / n,
                 "val_rmse_axis_px": math.sqrt(sq / max(npos, 1) / 2.0),
                 "val_acc": (correct / n) if not self.positives_only else float("nan")}
@@ -230,11 +249,12 @@ class Trainer:
     def checkpoint(self) -> None:
         _save({"config": asdict(self.cfg), "model": self.model.state_dict(), "optimizer": self.opt.state_dict(),
                "state": asdict(self.state), "torch_rng": torch.get_rng_state(), "transfer": self.transfer_note,
+               "ema": None if self.ema is None else self.ema.state_dict(),
                "dataset_version": self.ds.version, "torch_version": torch.__version__},
               self.work / "last.pt")
 
     def save_best(self, val: dict[str, float]) -> None:
-        _save({"config": asdict(self.cfg), "model": self.model.state_dict(), "epoch": self.state.epoch,
+        _save({"config": asdict(self.cfg), "model": self.eval_model.state_dict(), "epoch": self.state.epoch,
                "val": val, "samples_seen": self.state.samples_seen, "elapsed_s": self.state.elapsed_s,
                "dataset": self.cfg.dataset, "dataset_version": self.ds.version, "transfer": self.transfer_note,
                "git_commit": git_commit(), "torch_version": torch.__version__}, self.work / "best.pt")
@@ -295,6 +315,8 @@ class Trainer:
                 self.opt.zero_grad(set_to_none=True)
                 loss.backward()
                 self.opt.step()
+                if self.ema is not None:
+                    self.ema.update_parameters(self.model)
                 st.step += 1
                 st.train_loss_sum += float(loss.detach())
                 st.train_batches += 1
