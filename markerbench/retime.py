@@ -4,8 +4,8 @@ On a shared machine a load burst that outlasts most of a dataset's interleaved r
 (throughput.py) still moves one detector's ratio to the baseline: CI once failed on
 harris / shi-tomasi 0.99 -> 0.68 on one dataset while the same pair read 1.01 -> 1.01 on
 the next one, minutes later. ``markerbench compare --retime`` therefore re-times each such
-row in this process, with the baseline, the NEW run's timing settings and its dataset
-seed, and the throughput regression stands only if the fresh ratio is past the same
+row in this process, with the baseline, the NEW run's timing settings (at least 256
+images and 11 rounds) and its dataset seed, and the throughput regression stands only if the fresh ratio is past the same
 tolerance too (``compare.confirm_fps``). A real slowdown reproduces; a burst does not.
 Accuracy regressions are never re-run.
 """
@@ -17,6 +17,7 @@ from typing import Any, Mapping
 
 from .compare import Comparison, FPS_KEYS, _key
 
+MIN_IMAGES = 256
 RatioTable = dict[tuple[str, str, str], dict[str, float | None]]
 
 
@@ -54,8 +55,12 @@ def retime(new_doc: Mapping[str, Any], keys: list[tuple[str, str, str]], baselin
         picked = [base_row] + [r for r in wanted if r is not base_row]
         fresh = [{"detector": r["detector"], "status": "ok", "variant": r.get("variant", "default")} for r in picked]
         dets = [registry.build_detector(r["detector"], **(r.get("options") or {})) for r in picked]
-        settings = RunSettings(split=split, timing_n=int(cfg.get("timing_n") or 512), threads=cfg.get("threads"))
-        interleaved_timing(dets, fresh, dataset, settings, baseline, rounds=int(cfg.get("repeats") or DEFAULT_ROUNDS))
+        # The NEW run's settings, but never fewer than MIN_IMAGES images and DEFAULT_ROUNDS rounds:
+        # a confirmation must not be noisier than the reference's own timing.
+        settings = RunSettings(split=split, timing_n=max(int(cfg.get("timing_n") or 0), MIN_IMAGES),
+                               threads=cfg.get("threads"))
+        interleaved_timing(dets, fresh, dataset, settings, baseline,
+                           rounds=max(int(cfg.get("repeats") or 0), DEFAULT_ROUNDS))
         for r, f in zip(picked, fresh):
             out[_key(r)] = {k: f.get(f"{k}_ratio") if f.get("status") == "ok" else None for k in FPS_KEYS}
     return out

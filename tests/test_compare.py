@@ -156,23 +156,25 @@ def test_confirm_fps_keeps_only_reproduced_throughput_regressions(base_dir):
     assert any("harris" in n and "not reproduced" in n for n in res.retimed)
 
 
+def _set_harris_ratio(doc, ratio):
+    """harris's fps_single := ratio x shi-tomasi's (the pair runs the same OpenCV call: real ratio ~1)."""
+    rows = {r["detector"]: r for r in doc["results"]}
+    rows["harris"]["fps_single"] = rows["shi-tomasi"]["fps_single"] * ratio
+    rows["harris"].pop("fps_single_ratio", None)
+
+
 def test_compare_retime_reruns_the_timing(tmp_path, base_dir, capsys):
-    # NEW's harris row looks 2x slower than it is (a load burst): re-timing it clears it.
-    noisy = _edit(base_dir, tmp_path / "noisy", lambda doc: _halve_ratio(
-        next(r for r in doc["results"] if r["detector"] == "harris")))
-    assert main(["compare", str(base_dir), str(noisy)]) == 1
+    base = _edit(base_dir, tmp_path / "base", lambda doc: _set_harris_ratio(doc, 1.0))
+    # NEW's harris row looks 3x slower than it is (a load burst): re-timing it clears it.
+    noisy = _edit(base, tmp_path / "noisy", lambda doc: _set_harris_ratio(doc, 0.33))
+    assert main(["compare", str(base), str(noisy)]) == 1
     capsys.readouterr()
-    assert main(["compare", str(base_dir), str(noisy), "--retime"]) == 0
+    assert main(["compare", str(base), str(noisy), "--retime"]) == 0
     out = capsys.readouterr().out
     assert "not reproduced" in out and "PASS" in out
 
-    # BASE claims harris ran 4x faster than shi-tomasi: NEW (real, about 1x) regresses, and so does the re-timing.
-    def fast_base(doc):
-        row = next(r for r in doc["results"] if r["detector"] == "harris")
-        row["fps_single"] *= 4
-        if row.get("fps_single_ratio") is not None:
-            row["fps_single_ratio"] *= 4
-    base = _edit(base_dir, tmp_path / "fast-base", fast_base)
-    assert main(["compare", str(base), str(base_dir), "--retime"]) == 1
+    # BASE claims harris ran 4x faster than shi-tomasi: NEW (about 1x) regresses, and so does the re-timing.
+    fast = _edit(base, tmp_path / "fast-base", lambda doc: _set_harris_ratio(doc, 4.0))
+    assert main(["compare", str(fast), str(base), "--retime"]) == 1
     out = capsys.readouterr().out
     assert "confirmed on re-timing" in out and "FAIL" in out
