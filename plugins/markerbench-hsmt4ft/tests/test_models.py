@@ -104,6 +104,10 @@ def test_transfer_widens_a_narrow_stack_without_changing_its_function():
     w1 = dst.convs[1].weight  # (32, 64, 5, 5): input channels 4.. are copies of 0..3
     assert w1.shape[1] == 64 and not torch.allclose(w1[:, 0], w1[:, 4:].mean(1))
     assert M.widen(M.build("hsmt4ft-s2"), src.state_dict()) == []  # different depth/kernels: no widening
+    pos_wider = M.build("hsmt4ft-pos-wider")  # wider and position-only: x, y of the narrow full net
+    assert len(M.transfer(pos_wider, src.state_dict())) == 12
+    with torch.no_grad():
+        assert float((pos_wider(x) - src(x)[:, :2]).abs().max()) < 1e-5
 
 
 def _cfg(tmp, **kw):

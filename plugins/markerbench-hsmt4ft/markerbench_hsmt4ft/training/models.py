@@ -247,7 +247,8 @@ def transfer(dst: nn.Module, src_state: dict[str, torch.Tensor]) -> list[str]:
     """Copy weights of a (position-only) net into ``dst`` by name; return the names copied.
 
     Equal shapes are copied; a last layer that grows from 2 to 3 outputs gets its first
-    two output channels copied (the confidence channel keeps its fresh init). The heatmap
+    two output channels copied (the confidence channel keeps its fresh init), and one that
+    shrinks from 3 to 2 keeps the x, y channels (a position-only net from a full one). The heatmap
     net's trunk matches names with the ``trunk.`` prefix. A narrower stack of the same
     depth and kernels is widened function-preservingly instead (``widen``).
     """
@@ -268,6 +269,8 @@ def transfer(dst: nn.Module, src_state: dict[str, torch.Tensor]) -> list[str]:
                 target.copy_(value)
             elif target.dim() == value.dim() and target.shape[1:] == value.shape[1:] and value.shape[0] < target.shape[0]:
                 target[: value.shape[0]].copy_(value)
+            elif target.dim() == value.dim() and target.shape[1:] == value.shape[1:] and value.shape[0] > target.shape[0]:
+                target.copy_(value[: target.shape[0]])  # a full net's x, y outputs into a position-only net
             else:
                 continue
             copied.append(cand)
@@ -298,10 +301,16 @@ def widen(dst: nn.Module, src_state: dict[str, torch.Tensor], seed: int = 0) -> 
     for n in names:
         w_src, b_src = src_state[f"{n}.weight"], src_state[f"{n}.bias"]
         w_dst = own[f"{n}.weight"]
-        if w_dst.shape[2:] != w_src.shape[2:] or w_dst.shape[0] < w_src.shape[0] or w_dst.shape[1] != len(in_map):
+        last = n == names[-1]
+        if (w_dst.shape[2:] != w_src.shape[2:] or w_dst.shape[1] != len(in_map)
+                or (w_dst.shape[0] < w_src.shape[0] and not last)):
             return []
         out_src = w_src.shape[0]
-        out_map = torch.cat([torch.arange(out_src), torch.randint(out_src, (w_dst.shape[0] - out_src,), generator=gen)])
+        if w_dst.shape[0] <= out_src:  # the output layer may keep fewer channels (x, y of x, y, P)
+            out_map = torch.arange(w_dst.shape[0])
+        else:
+            out_map = torch.cat([torch.arange(out_src),
+                                 torch.randint(out_src, (w_dst.shape[0] - out_src,), generator=gen)])
         own[f"{n}.weight"] = w_src[out_map][:, in_map] * in_share.view(1, -1, 1, 1).to(w_src.dtype)
         own[f"{n}.bias"] = b_src[out_map].clone()
         written += [f"{n}.weight", f"{n}.bias"]

@@ -120,6 +120,19 @@ def _save(obj: Any, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def ema_avg_fn(decay: float):
+    """EMA update with the usual warm-up: decay min(decay, (1 + n) / (10 + n)) at update n,
+    so an average started from poor (e.g. transferred) weights does not lag for thousands
+    of steps behind the model it averages."""
+
+    def avg(averaged: torch.Tensor, current: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
+        k = float(n)
+        d = min(decay, (1.0 + k) / (10.0 + k))
+        return averaged * d + current * (1.0 - d)
+
+    return avg
+
+
 def resolve_init(ref: str, work_root: Path) -> Path:
     """``--init-from``: a checkpoint file, or a model name (its ``best.pt`` under the work root)."""
     p = Path(ref)
@@ -185,9 +198,9 @@ class Trainer:
         if cfg.ema:
             if not 0.0 < cfg.ema < 1.0:
                 raise ValueError(f"--ema {cfg.ema}: the decay must lie in (0, 1), e.g. 0.999")
-            from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+            from torch.optim.swa_utils import AveragedModel
 
-            self.ema = AveragedModel(self.model, multi_avg_fn=get_ema_multi_avg_fn(cfg.ema))
+            self.ema = AveragedModel(self.model, avg_fn=ema_avg_fn(cfg.ema))
             if last.exists() and not cfg.fresh and ck.get("ema") is not None:
                 self.ema.load_state_dict(ck["ema"])
         self.val = D.validation_set(self.ds, cfg.val_n, self.positives_only)
