@@ -30,9 +30,11 @@ class ModelSpec:
             dynamic H and W (whole-frame use, paper Sec. III-E).
         init_from: suggested transfer source (a position-only net), or None.
         tolerance_px: declared ``position_tolerance_px`` for the contract checks: the
-            framework default of 1 px. The models shipped so far are not trained to the
-            paper's accuracy (hsmt4ft: test rmse_axis 0.148 px, one clean contract marker
-            0.62 px off); tighten this to 0.5 px once they are (issue 3).
+            framework default of 1 px. The shipped models are not at the paper's accuracy
+            everywhere: single-pass hsmt4ft is ~0.10 px rmse_axis on synthetic-easy test, but
+            single clean contract markers land up to 0.34 px off (hsmt4ft), 0.70
+            (hsmt4ft-heatmap) and 0.94 (hsmt4ft-pos-relu) (`markerbench check-plugin
+            markerbench-hsmt4ft`); tighten this to 0.5 px once they are (issue 3).
     """
 
     name: str

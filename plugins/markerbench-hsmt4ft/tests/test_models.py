@@ -221,6 +221,26 @@ def test_export_matches_torch(tmp_path, name):
         assert "frame_40x56" in diffs
 
 
+def test_int8_keeps_the_output_layer_fp32(tmp_path):
+    import onnx
+
+    from markerbench_hsmt4ft.training.export import export_onnx, output_layer_nodes, to_int8
+
+    torch.manual_seed(0)
+    export_onnx(M.build("hsmt4ft").eval(), tmp_path / "m.onnx", True)
+    fp32 = onnx.load(str(tmp_path / "m.onnx"))
+    ops = {n.name: n.op_type for n in fp32.graph.node}
+    assert [ops[n] for n in output_layer_nodes(fp32)] == ["Conv", "Sigmoid"]
+    to_int8(tmp_path / "m.onnx", tmp_path / "q.onnx", "synthetic-easy", 64)
+    q = onnx.load(str(tmp_path / "q.onnx"))
+    made_by = {o: n for n in q.graph.node for o in n.output}
+    convs = [n for n in q.graph.node if n.op_type == "Conv"]
+    assert len(convs) == 6
+    quantised = [made_by.get(c.input[1]) is not None and made_by[c.input[1]].op_type == "DequantizeLinear"
+                 for c in convs]
+    assert quantised == [True] * 5 + [False]  # every conv but the output layer reads int8 weights
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(SPECS))
 def test_export_every_variant(tmp_path, name):

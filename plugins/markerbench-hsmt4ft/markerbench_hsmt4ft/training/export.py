@@ -109,8 +109,22 @@ def to_fp16(src: Path, dst: Path) -> None:
     onnx.save(convert_float_to_float16(m, keep_io_types=True), str(dst))
 
 
+def output_layer_nodes(model: Any) -> list[str]:
+    """Names of the last Conv / Gemm / MatMul node and every node after it (the output head)."""
+    nodes = list(model.graph.node)
+    last = max((i for i, n in enumerate(nodes) if n.op_type in ("Conv", "Gemm", "MatMul")), default=len(nodes))
+    return [n.name for n in nodes[last:]]
+
+
 def to_int8(src: Path, dst: Path, dataset: str, calib_n: int) -> None:
-    """Static QDQ quantisation: int8 per-channel weights, uint8 activations, calibrated on tune."""
+    """Static QDQ quantisation: int8 per-channel weights, uint8 activations, calibrated on tune.
+
+    The output layer (and the sigmoid after it) stays fp32: quantising its logits to 8 bits
+    costs ~0.2 px after the sigmoid (hsmt4ft: rmse_axis 0.345 px with it quantised, 0.157
+    without, fp32 0.102, on 2,000 test positives; 16-bit activations reach 0.116 but run at
+    half the fp32 speed on this CPU, so they buy nothing).
+    """
+    import onnx
     from onnxruntime.quantization import (CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType,
                                           quantize_static)
 
@@ -124,7 +138,8 @@ def to_int8(src: Path, dst: Path, dataset: str, calib_n: int) -> None:
 
     quantize_static(str(src), str(dst), Reader(), quant_format=QuantFormat.QDQ, per_channel=True,
                     activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-                    calibrate_method=CalibrationMethod.MinMax)
+                    calibrate_method=CalibrationMethod.MinMax,
+                    nodes_to_exclude=output_layer_nodes(onnx.load(str(src))))
 
 
 def sha256(path: Path) -> str:
@@ -184,6 +199,8 @@ def export(model_name: str, work: str | Path | None = None, models_dir: str | Pa
         "training": {"seed": cfg["seed"], "epochs_run": run_state.get("epoch"), "best_epoch": ck.get("epoch"),
                      "finished": run_state.get("finished"), "samples_per_epoch": cfg["samples_per_epoch"],
                      "batch_size": cfg["batch_size"], "lr": cfg["lr"], "patience": cfg["patience"],
+                     "lr_schedule": {k: cfg.get(k) for k in ("lr_decay_start", "lr_final", "lr_peak")},
+                     "ema": cfg.get("ema"), "work": cfg.get("work"),
                      "curriculum": cfg["curriculum"], "threads": cfg["threads"],
                      "samples_seen": run_state.get("samples_seen", ck.get("samples_seen")),
                      "samples_seen_at_best": ck.get("samples_seen"),
