@@ -77,6 +77,9 @@ SPECS: dict[str, ModelSpec] = {s.name: s for s in (
               "faster HSMT4FT (beyond the paper): stride-2 4x4 first conv, 4 layers, ~0.23 M MACs; ONNX Runtime"),
     ModelSpec("hsmt4ft-s2w", "s2w", 3,
               "faster HSMT4FT (beyond the paper): stride-2 4x4 first conv, wider middle (8-24-24), ~0.38 M MACs"),
+    ModelSpec("hsmt4ft-medium", "simple", 3,
+              "HSMT4FT (SimpleConv) trained on synthetic-medium (tint, light gradient) with blur/noise/bloom "
+              "curriculum (beyond the paper); ONNX Runtime", dataset="synthetic-medium", init_from="hsmt4ft"),
     ModelSpec("hsmt4ft-narrow", "narrow", 3,
               "faster HSMT4FT (beyond the paper): SimpleConv with 8 instead of 16 middle channels; ONNX Runtime"),
 )}
