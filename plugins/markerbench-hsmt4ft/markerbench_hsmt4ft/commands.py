@@ -44,6 +44,12 @@ def add_commands(subparsers: Any) -> None:
                    help="learning rate where the decay starts (default --lr): a warm restart when resuming")
     t.add_argument("--ema", type=float, default=None, metavar="DECAY",
                    help="validate and save an exponential moving average of the weights (decay per step, e.g. 0.999)")
+    t.add_argument("--grow", default=None, metavar="LAYER:EPOCH,...",
+                   help="layer-by-layer insertion (paper Sec. III-D): hold each named convolution (index among the "
+                        "model's convs, from 0) as an identity until EPOCH, then insert it, e.g. 2:10,3:20")
+    t.add_argument("--grow-var", type=float, default=1.0,
+                   help="noise of an inserted layer, as a multiple of 1/fan_in (1: the activations' variance "
+                        "doubles, the paper's 'typically two-fold')")
     t.add_argument("--patience", type=int, default=10, help="early-stopping patience in epochs (10)")
     t.add_argument("--seed", type=int, default=0, help="initialisation, shuffling and augmentation seed (0)")
     t.add_argument("--threads", type=int, default=1, help="torch threads (default 1: the machine is shared)")
@@ -100,7 +106,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                           checkpoint_minutes=args.checkpoint_minutes, time_limit_minutes=args.time_limit_minutes,
                           heatmap_weight=args.heatmap_weight, progress=args.progress,
                           lr_decay_start=args.lr_decay_start, lr_final=args.lr_final,
-                          lr_peak=args.lr_peak, ema=args.ema)
+                          lr_peak=args.lr_peak, ema=args.ema, grow=args.grow, grow_var=args.grow_var)
         train(cfg)
     except (FileExistsError, FileNotFoundError, ValueError) as exc:
         print(f"markerbench train: error: {exc}", file=sys.stderr)

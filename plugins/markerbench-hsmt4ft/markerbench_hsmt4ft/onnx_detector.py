@@ -178,37 +178,49 @@ class TtaPatchDetector(OnnxPatchDetector):
     """Test-time augmentation over the marker's symmetries (beyond the paper).
 
     A Secchi disk mirrored left-right, top-bottom or both is again a Secchi disk, so
-    the network sees the patch four ways; each prediction is mapped back (a mirrored
-    normalised x is 1 - x) and the four are averaged, as is the confidence. Errors that
-    are not mirror-symmetric (the network's own biases and much of its variance) cancel;
-    it costs four network passes per patch.
+    the network sees the patch in several mirror views; each prediction is mapped back
+    (a mirrored normalised x is 1 - x) and they are averaged, as is the confidence. Errors
+    that are not mirror-symmetric (the network's own biases and much of its variance)
+    cancel; it costs one network pass per view.
     """
 
+    #: (flip x, flip y) of each view; the first is the patch as it is.
+    mirrors: ClassVar[tuple[tuple[bool, bool], ...]] = ((False, False), (True, False), (False, True), (True, True))
     views: ClassVar[int] = 4
 
     def predict(self, x: np.ndarray) -> np.ndarray:
         b = len(x)
-        views = np.concatenate([x, x[..., ::-1], x[..., ::-1, :], x[..., ::-1, ::-1]])
-        out = super().predict(np.ascontiguousarray(views)).reshape(4, b, -1)
-        out[1, :, 0] = 1.0 - out[1, :, 0]
-        out[2, :, 1] = 1.0 - out[2, :, 1]
-        out[3, :, :2] = 1.0 - out[3, :, :2]
+        views = [x[..., :: -1 if fy else 1, :: -1 if fx else 1] for fx, fy in self.mirrors]
+        out = super().predict(np.ascontiguousarray(np.concatenate(views))).reshape(len(views), b, -1)
+        for k, (fx, fy) in enumerate(self.mirrors):
+            if fx:
+                out[k, :, 0] = 1.0 - out[k, :, 0]
+            if fy:
+                out[k, :, 1] = 1.0 - out[k, :, 1]
         return out.mean(axis=0)
 
 
-#: Shipped fp32 models also served with test-time augmentation, as ``NAME-tta``.
+#: Shipped fp32 models also served with test-time augmentation, as ``NAME-tta`` (4 views).
 TTA_MODELS = ("hsmt4ft", "hsmt4ft-s2", "mixed-centroid")
+#: ... and as ``NAME-tta2``: the patch and its left-right mirror, half the cost of 4 views
+#: (hsmt4ft, 4,000 synthetic-easy test positives: 1 view 0.104 px, 2 views 0.076, 4 views 0.058).
+TTA2_MODELS = ("hsmt4ft",)
 #: Models served only through their mirror average: mixed-centroid's single pass fails the
 #: contract's coordinate check (mean offset (-0.10, -0.30) px on the 8 supersampled markers,
 #: `markerbench check-plugin`), a bias the four mirror views cancel (mixed-centroid-tta passes).
 TTA_ONLY = ("mixed-centroid",)
 
 
-def tta_detector_class(base: str, models_dir: Path | None = None) -> type[TtaPatchDetector]:
+def tta_detector_class(base: str, models_dir: Path | None = None, views: int = 4) -> type[TtaPatchDetector]:
+    """``NAME-tta`` (4 mirror views) or ``NAME-tta2`` (the patch and its left-right mirror)."""
+    if views not in (2, 4):
+        raise ValueError(f"test-time augmentation takes 2 or 4 views, not {views}")
     plain = detector_class(base, models_dir)
-    name = f"{base}-tta"
-    desc = f"{plain.description} [test-time augmentation: 4 mirror views averaged, 4x the network passes]"
+    name = f"{base}-tta" if views == 4 else f"{base}-tta2"
+    what = "4 mirror views" if views == 4 else "the patch and its left-right mirror"
+    desc = f"{plain.description} [test-time augmentation: {what} averaged, {views}x the network passes]"
     attrs = {"name": name, "description": desc, "manifest_name": base, "__module__": __name__,
+             "views": views, "mirrors": TtaPatchDetector.mirrors[:views],
              "__doc__": f"{desc}. Model file: {plain.model_path.name}."}
     cls_name = "".join(p.capitalize() for p in name.split("-")) + "Detector"
     return type(cls_name, (TtaPatchDetector, plain), attrs)
@@ -248,6 +260,9 @@ def shipped_detectors(models_dir: Path | None = None) -> list[type[OnnxPatchDete
 
     plain = [detector_class(n, models_dir) for n in all_names()
              if onnx_path(n, models_dir).exists() and n not in TTA_ONLY]
-    tta = [tta_detector_class(n, models_dir) for n in TTA_MODELS
-           if onnx_path(n, models_dir).exists() and not spec_of(n).raw_input]  # mirroring breaks a Bayer phase
-    return [*plain, *tta]
+    def servable(n: str) -> bool:
+        return onnx_path(n, models_dir).exists() and not spec_of(n).raw_input  # mirroring breaks a Bayer phase
+
+    tta = [tta_detector_class(n, models_dir) for n in TTA_MODELS if servable(n)]
+    tta2 = [tta_detector_class(n, models_dir, views=2) for n in TTA2_MODELS if servable(n)]
+    return [*plain, *tta, *tta2]

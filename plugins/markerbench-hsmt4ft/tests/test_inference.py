@@ -72,6 +72,9 @@ def test_missing_model_is_an_absence(tmp_path):
         shutil.copy(MODELS_DIR / "hsmt4ft.onnx", tmp_path / "hsmt4ft-s2.onnx")
         names = [c.name for c in shipped_detectors(tmp_path)]
         assert names == ["hsmt4ft-s2", "hsmt4ft-s2-tta"]  # the model and its test-time-augmented view
+        shutil.copy(MODELS_DIR / "hsmt4ft.onnx", tmp_path / "hsmt4ft.onnx")
+        names = [c.name for c in shipped_detectors(tmp_path)]
+        assert {"hsmt4ft", "hsmt4ft-tta", "hsmt4ft-tta2"} <= set(names)
 
 
 def test_tta_averages_the_four_mirror_views():
@@ -96,6 +99,35 @@ def test_tta_averages_the_four_mirror_views():
     img[0, 0, 17, :] = 1.0
     out = Fake().predict(img)
     assert np.allclose(out[0], [(5 + 0.5) / 24, (17 + 0.5) / 24, 0.9])  # bias cancelled, position kept
+
+
+def test_tta2_averages_the_patch_and_its_left_right_mirror():
+    """Two views cancel a bias in x (mirrored by the left-right flip) but not one in y."""
+    from markerbench_hsmt4ft.onnx_detector import TtaPatchDetector
+
+    class Fake(TtaPatchDetector):
+        name = "fake-tta2"
+        model_path = MODELS_DIR / "absent.onnx"
+        views = 2
+        mirrors = TtaPatchDetector.mirrors[:2]
+
+        def __init__(self):
+            self.batch_size = 4
+            self.passes = 0
+
+        def run_raw(self, x):
+            self.passes += len(x)
+            col = x[:, 0].mean(axis=1).argmax(axis=1)
+            row = x[:, 0].mean(axis=2).argmax(axis=1)
+            return np.stack([(col + 0.5) / 24 + 0.1, (row + 0.5) / 24 + 0.05, np.full(len(x), 0.9)], axis=1)
+
+    img = np.zeros((1, 1, 24, 24), np.float32)
+    img[0, 0, :, 5] = 1.0
+    img[0, 0, 17, :] = 1.0
+    fake = Fake()
+    out = fake.predict(img)
+    assert np.allclose(out[0], [(5 + 0.5) / 24, (17 + 0.5) / 24 + 0.05, 0.9])
+    assert fake.passes == 2
 
 
 def test_catalogue_names():

@@ -33,12 +33,13 @@ from ..catalog import PATCH, SPECS, ModelSpec
 from . import data as D
 from .augment import Augmenter, Curriculum
 from .loss import eq3_loss, heatmap_loss
+from .grow import convs_of, identity_, insert_, parse_grow, set_held
 from .models import HeatmapNet, build, macs, transfer
 
 DEFAULT_WORK = Path(".markerbench-cache") / "train"
 # Settings a resumed run must share with the checkpoint (the rest may change, e.g. epochs).
 FIXED_ON_RESUME = ("model", "dataset", "dataset_seed", "samples_per_epoch", "batch_size", "seed", "lr",
-                   "curriculum", "heatmap_weight", "val_n")
+                   "curriculum", "heatmap_weight", "val_n", "grow", "grow_var")
 
 
 @dataclass
@@ -74,6 +75,11 @@ class TrainConfig:
     # early stopping and best.pt use the averaged weights, which bounce far less than the
     # raw ones; may be switched on when resuming (the average starts from the current weights).
     ema: float | None = None
+    # Layer-by-layer insertion (paper Sec. III-D, ``grow.py``): "LAYER:EPOCH,..." holds each
+    # named convolution as a frozen identity until its epoch, then inserts it with the
+    # paper's initialisation (identity centre taps + N(0, grow_var / fan_in) noise).
+    grow: str | None = None
+    grow_var: float = 1.0
     progress: bool = True
     stop_after_steps: int | None = None  # for tests: behave as if killed after this many steps
 
@@ -98,6 +104,7 @@ class State:
     samples_seen: int = 0
     elapsed_s: float = 0.0
     finished: str | None = None
+    grown: list[int] = field(default_factory=list)  # convolutions inserted so far (--grow)
     log: list[dict[str, Any]] = field(default_factory=list)
 
 
@@ -177,7 +184,8 @@ class Trainer:
                 raise FileExistsError(f"{last} exists: pass --resume to continue it, or --fresh to start over")
             ck = torch.load(last, map_location="cpu", weights_only=False)
             for key in FIXED_ON_RESUME:
-                if ck["config"].get(key) != asdict(cfg).get(key):
+                # a key older checkpoints lack had its default then
+                if ck["config"].get(key, getattr(TrainConfig, key, None)) != asdict(cfg).get(key):
                     raise ValueError(f"--resume: {key}={asdict(cfg).get(key)!r} differs from the checkpoint's "
                                      f"{ck['config'].get(key)!r}")
             self.model.load_state_dict(ck["model"])
@@ -194,6 +202,11 @@ class Trainer:
             if not copied:
                 raise ValueError(f"--init-from {src}: no weights matched {cfg.model}")
             self.transfer_note = {"from": str(src), "model": ck.get("config", {}).get("model"), "copied": copied}
+        self.grow_plan = parse_grow(cfg.grow, self.model)
+        resumed = last.exists() and not cfg.fresh
+        if not resumed:
+            for layer, _ in self.grow_plan:
+                identity_(convs_of(self.model)[layer])  # not inserted yet: held as an identity
         self.ema = None
         if cfg.ema:
             if not 0.0 < cfg.ema < 1.0:
@@ -203,10 +216,32 @@ class Trainer:
             self.ema = AveragedModel(self.model, avg_fn=ema_avg_fn(cfg.ema))
             if last.exists() and not cfg.fresh and ck.get("ema") is not None:
                 self.ema.load_state_dict(ck["ema"])
+        self.grow_layers(insert=False)
         self.val = D.validation_set(self.ds, cfg.val_n, self.positives_only)
         if tuple(self.val.x.shape[-2:]) != (PATCH, PATCH):
             raise ValueError(f"dataset {cfg.dataset} has {tuple(self.val.x.shape[-2:])} images; the HSMT4FT models "
                              f"take {PATCH}x{PATCH} patches (train on a {PATCH}x{PATCH} patch dataset)")
+
+    def grow_layers(self, insert: bool = True) -> list[int]:
+        """Insert the layers whose epoch has come (once each; recorded in the state, so a
+        resumed run neither repeats nor skips one) and freeze those still held."""
+        st, convs = self.state, convs_of(self.model)
+        inserted = []
+        for layer, epoch in self.grow_plan:
+            if insert and layer not in st.grown and st.epoch >= epoch:
+                gen = torch.Generator().manual_seed(D.hash_seed(self.cfg.seed, epoch, layer, 7))
+                insert_(convs[layer], gen, self.cfg.grow_var)
+                if self.ema is not None:  # the average restarts from the inserted layer
+                    ema_conv = convs_of(self.ema.module)[layer]
+                    with torch.no_grad():
+                        for p_ema, p in zip(ema_conv.parameters(), convs[layer].parameters()):
+                            p_ema.copy_(p)
+                st.grown.append(layer)
+                st.bad_epochs = 0  # a grown network gets a fresh patience
+                inserted.append(layer)
+        for layer, _ in self.grow_plan:
+            set_held(convs[layer], layer not in st.grown)
+        return inserted
 
     # -- one step / one epoch ---------------------------------------------------------
     def loss(self, b: D.Batch, train: bool) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
@@ -308,6 +343,9 @@ class Trainer:
               f"curriculum {self.curriculum.describe()}; work {self.work}"
               + (f"; resuming at epoch {st.epoch} step {st.step}" if st.epoch or st.step else ""), flush=True)
         while st.epoch < cfg.epochs:
+            for layer in self.grow_layers():
+                print(f"{cfg.model}: epoch {st.epoch}: convolution {layer} inserted "
+                      f"(identity centre taps + N(0, {cfg.grow_var:g}/fan_in))", flush=True)
             stage = self.curriculum.stage(st.epoch)
             lr = self.lr_at(st.epoch)
             for group in self.opt.param_groups:
