@@ -250,3 +250,30 @@ def test_export_every_variant(tmp_path, name):
     fully = SPECS[name].fully_conv
     export_onnx(m, tmp_path / "m.onnx", fully)
     verify(m, tmp_path / "m.onnx", fully, real_samples("synthetic-easy", 16))
+
+
+def test_mixed_training_draws_half_of_each_batch_from_the_second_dataset(tmp_path):
+    from markerbench_hsmt4ft.training import data as D
+    from markerbench_hsmt4ft.training.train import Trainer, train
+
+    easy, medium = D.dataset("synthetic-easy"), D.dataset("synthetic-medium")
+    stream = D.TrainStream(easy, 1, 64, 16, 0, mix=medium)
+    batches = list(stream)
+    assert len(batches) == stream.batches_per_epoch() == 4
+    x = torch.cat([b.x for b in batches])
+    # epoch 1's share of each dataset: easy train samples [32, 64) and medium's [32, 64)
+    want = torch.cat([D.chunk_tensors(c).x for c in easy.iter_chunks("train", 32, 64, start=32)]
+                     + [D.chunk_tensors(c).x for c in medium.iter_chunks("train", 32, 64, start=32)])
+    key = lambda t: sorted(t.flatten(1).sum(1).tolist())  # noqa: E731
+    assert key(x) == key(want)
+    assert not torch.equal(batches[0].x, want[:16])  # shuffled together, not one dataset after the other
+    val = D.validation_set(easy, 10, mix=medium)
+    assert len(val.x) == 10
+    # a resumed mixed run is the same run
+    a, b = tmp_path / "a", tmp_path / "b"
+    train(_cfg(a, mix="synthetic-medium", epochs=1))
+    train(_cfg(b, mix="synthetic-medium", epochs=1, stop_after_steps=3))
+    train(_cfg(b, mix="synthetic-medium", epochs=1, resume=True))
+    _same(_state(a), _state(b))
+    with pytest.raises(ValueError, match="mix"):
+        Trainer(_cfg(tmp_path / "c", mix="synthetic-hard")).setup()

@@ -13,6 +13,7 @@ position target is (0.5, 0.5) and masked in the loss.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from typing import Iterator
 
@@ -69,14 +70,17 @@ class TrainStream:
 
     Shuffling uses a generator seeded by (seed, epoch, chunk number) and ``skip`` drops
     the first batches (resume in the middle of an epoch), so the batches are the same
-    whether or not the run was interrupted.
+    whether or not the run was interrupted. With ``mix``, half of the epoch's samples come
+    from that second dataset (its own train range for the epoch), and each chunk of the
+    two is shuffled together, so every batch holds both.
     """
 
     def __init__(self, ds: markerbench.Dataset, epoch: int, samples: int, batch_size: int, seed: int,
-                 positives_only: bool = False, chunk_size: int = 8192) -> None:
+                 positives_only: bool = False, chunk_size: int = 8192, mix: markerbench.Dataset | None = None) -> None:
         self.ds, self.epoch, self.samples = ds, epoch, samples
         self.batch_size, self.seed, self.positives_only = batch_size, seed, positives_only
         self.chunk_size = max(batch_size, (chunk_size // batch_size) * batch_size)
+        self.mix = mix
 
     def batches_per_epoch(self) -> int:
         per = self.samples // 2 if self.positives_only else self.samples
@@ -85,16 +89,27 @@ class TrainStream:
     def __iter__(self) -> Iterator[Batch]:
         return self.iterate(0)
 
+    def _chunks(self) -> Iterator[Batch]:
+        if self.mix is None:
+            for chunk in self.ds.iter_chunks("train", self.samples, self.chunk_size, start=self.epoch * self.samples):
+                yield chunk_tensors(chunk, self.positives_only)
+            return
+        n_mix = self.samples // 2
+        n_main = self.samples - n_mix
+        half = max(1, self.chunk_size // 2)
+        main = self.ds.iter_chunks("train", n_main, half, start=self.epoch * n_main)
+        other = self.mix.iter_chunks("train", n_mix, half, start=self.epoch * n_mix)
+        for a, b in itertools.zip_longest(main, other):
+            parts = [chunk_tensors(c, self.positives_only) for c in (a, b) if c is not None]
+            yield Batch(*(torch.cat([getattr(q, f) for q in parts]) for f in ("x", "xy", "p", "xy_px")))
+
     def iterate(self, skip: int = 0) -> Iterator[Batch]:
-        start = self.epoch * self.samples
         k = 0
-        for ci, chunk in enumerate(self.ds.iter_chunks("train", self.samples, self.chunk_size, start=start)):
-            per_chunk = int(chunk.has_marker.sum()) if self.positives_only else len(chunk)
-            nb = -(-per_chunk // self.batch_size)
+        for ci, b in enumerate(self._chunks()):
+            nb = -(-len(b.x) // self.batch_size)
             if k + nb <= skip:  # the whole chunk was trained on before the interruption
                 k += nb
                 continue
-            b = chunk_tensors(chunk, self.positives_only)
             g = torch.Generator().manual_seed(hash_seed(self.seed, self.epoch, ci))
             order = torch.randperm(len(b.x), generator=g)
             for s in range(0, len(order), self.batch_size):
@@ -104,9 +119,12 @@ class TrainStream:
                 k += 1
 
 
-def validation_set(ds: markerbench.Dataset, n: int, positives_only: bool = False) -> Batch:
-    """The first ``n`` samples of the tune split, as one Batch (n is a few thousand)."""
-    parts = [chunk_tensors(c, positives_only) for c in ds.iter_chunks("tune", n, 4096)]
+def validation_set(ds: markerbench.Dataset, n: int, positives_only: bool = False,
+                   mix: markerbench.Dataset | None = None) -> Batch:
+    """The first ``n`` samples of the tune split, as one Batch (n is a few thousand); with
+    ``mix``, the first n/2 of each dataset's."""
+    sources = [(ds, n)] if mix is None else [(ds, n - n // 2), (mix, n // 2)]
+    parts = [chunk_tensors(c, positives_only) for d, k in sources for c in d.iter_chunks("tune", k, 4096)]
     return Batch(*(torch.cat([getattr(p, f) for p in parts]) for f in ("x", "xy", "p", "xy_px")))
 
 

@@ -201,7 +201,7 @@ def export(model_name: str, work: str | Path | None = None, models_dir: str | Pa
                      "batch_size": cfg["batch_size"], "lr": cfg["lr"], "patience": cfg["patience"],
                      "lr_schedule": {k: cfg.get(k) for k in ("lr_decay_start", "lr_final", "lr_peak")},
                      "ema": cfg.get("ema"), "work": cfg.get("work"),
-                     "grow": cfg.get("grow"), "grow_var": cfg.get("grow_var") if cfg.get("grow") else None,
+                     "mix": cfg.get("mix"), "grow": cfg.get("grow"), "grow_var": cfg.get("grow_var") if cfg.get("grow") else None,
                      "curriculum": cfg["curriculum"], "threads": cfg["threads"],
                      "samples_seen": run_state.get("samples_seen", ck.get("samples_seen")),
                      "samples_seen_at_best": ck.get("samples_seen"),

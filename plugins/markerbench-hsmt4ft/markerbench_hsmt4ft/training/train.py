@@ -39,7 +39,7 @@ from .models import HeatmapNet, build, macs, transfer
 DEFAULT_WORK = Path(".markerbench-cache") / "train"
 # Settings a resumed run must share with the checkpoint (the rest may change, e.g. epochs).
 FIXED_ON_RESUME = ("model", "dataset", "dataset_seed", "samples_per_epoch", "batch_size", "seed", "lr",
-                   "curriculum", "heatmap_weight", "val_n", "grow", "grow_var")
+                   "curriculum", "heatmap_weight", "val_n", "grow", "grow_var", "mix")
 
 
 @dataclass
@@ -80,6 +80,9 @@ class TrainConfig:
     # paper's initialisation (identity centre taps + N(0, grow_var / fan_in) noise).
     grow: str | None = None
     grow_var: float = 1.0
+    # A second patch dataset: half of every epoch (and of the validation set) comes from it,
+    # so a model learns a harder domain without forgetting the main one.
+    mix: str | None = None
     progress: bool = True
     stop_after_steps: int | None = None  # for tests: behave as if killed after this many steps
 
@@ -163,6 +166,12 @@ class Trainer:
         self.curriculum = Curriculum.parse(cfg.curriculum, cfg.dataset, bool(self.ds.raw_input))  # type: ignore[arg-type]
         if getattr(self.ds, "mode", "patch") != "patch":
             raise ValueError(f"dataset {cfg.dataset} is a {self.ds.mode}-mode dataset; these are patch models")
+        self.mix = D.dataset(cfg.mix) if cfg.mix else None
+        if self.mix is not None:
+            if getattr(self.mix, "mode", "patch") != "patch" or bool(self.mix.raw_input) != bool(self.ds.raw_input):
+                raise ValueError(f"--mix {cfg.mix}: must be a patch dataset with the same raw_input as {cfg.dataset}")
+            if self.mix.image_shape != self.ds.image_shape:
+                raise ValueError(f"--mix {cfg.mix}: {self.mix.image_shape} images, {cfg.dataset} has {self.ds.image_shape}")
         # Raw-input models trained on a grey dataset see synthetic mosaics.
         self.augment = Augmenter(bayer=self.spec.raw_input and not self.ds.raw_input)
         self.linear_xy = self.spec.arch == "pos-relu"
@@ -217,7 +226,7 @@ class Trainer:
             if last.exists() and not cfg.fresh and ck.get("ema") is not None:
                 self.ema.load_state_dict(ck["ema"])
         self.grow_layers(insert=False)
-        self.val = D.validation_set(self.ds, cfg.val_n, self.positives_only)
+        self.val = D.validation_set(self.ds, cfg.val_n, self.positives_only, self.mix)
         if tuple(self.val.x.shape[-2:]) != (PATCH, PATCH):
             raise ValueError(f"dataset {cfg.dataset} has {tuple(self.val.x.shape[-2:])} images; the HSMT4FT models "
                              f"take {PATCH}x{PATCH} patches (train on a {PATCH}x{PATCH} patch dataset)")
@@ -338,7 +347,8 @@ class Trainer:
             print(f"{cfg.model}: already finished ({st.finished}); nothing to do", flush=True)
             return self.summary()
         print(f"{cfg.model}: {sum(p.numel() for p in self.model.parameters()):,} parameters, "
-              f"{macs(self.model):,} MACs/patch; dataset {cfg.dataset} v{self.ds.version}; "
+              f"{macs(self.model):,} MACs/patch; dataset {cfg.dataset} v{self.ds.version}"
+              + (f" + {cfg.mix} v{self.mix.version} (half)" if self.mix is not None else "") + "; "
               f"{cfg.samples_per_epoch:,} samples/epoch, batch {cfg.batch_size}, threads {cfg.threads}; "
               f"curriculum {self.curriculum.describe()}; work {self.work}"
               + (f"; resuming at epoch {st.epoch} step {st.step}" if st.epoch or st.step else ""), flush=True)
@@ -353,7 +363,7 @@ class Trainer:
             if cfg.lr_decay_start is not None and st.epoch == cfg.lr_decay_start and st.step == 0:
                 st.bad_epochs = 0  # the decay phase gets a fresh patience
             stream = D.TrainStream(self.ds, st.epoch, cfg.samples_per_epoch, cfg.batch_size, cfg.seed,
-                                   self.positives_only)
+                                   self.positives_only, mix=self.mix)
             total = stream.batches_per_epoch()
             bar = tqdm(total=total, initial=st.step, desc=f"{cfg.model} epoch {st.epoch} [{stage}]",
                        disable=not cfg.progress, leave=False, file=sys.stderr, mininterval=2.0)
