@@ -78,8 +78,9 @@ SPECS: dict[str, ModelSpec] = {s.name: s for s in (
     ModelSpec("hsmt4ft-s2w", "s2w", 3,
               "faster HSMT4FT (beyond the paper): stride-2 4x4 first conv, wider middle (8-24-24), ~0.38 M MACs"),
     ModelSpec("hsmt4ft-medium", "simple", 3,
-              "HSMT4FT (SimpleConv) trained on synthetic-medium (tint, light gradient) with blur/noise/bloom "
-              "curriculum (beyond the paper); ONNX Runtime", dataset="synthetic-medium", init_from="hsmt4ft"),
+              "HSMT4FT (SimpleConv) fine-tuned on synthetic-medium (tint, light gradient) mixed half and half "
+              "with synthetic-easy, blur from epoch 5 (beyond the paper); ONNX Runtime",
+              dataset="synthetic-medium", init_from="hsmt4ft"),
     ModelSpec("hsmt4ft-narrow", "narrow", 3,
               "faster HSMT4FT (beyond the paper): SimpleConv with 8 instead of 16 middle channels; ONNX Runtime"),
 )}

@@ -201,14 +201,16 @@ class TtaPatchDetector(OnnxPatchDetector):
 
 
 #: Shipped fp32 models also served with test-time augmentation, as ``NAME-tta`` (4 views).
-TTA_MODELS = ("hsmt4ft", "hsmt4ft-s2", "mixed-centroid")
+TTA_MODELS = ("hsmt4ft", "hsmt4ft-s2", "mixed-centroid", "hsmt4ft-medium")
 #: ... and as ``NAME-tta2``: the patch and its left-right mirror, half the cost of 4 views
 #: (hsmt4ft, 4,000 synthetic-easy test positives: 1 view 0.104 px, 2 views 0.076, 4 views 0.058).
 TTA2_MODELS = ("hsmt4ft",)
-#: Models served only through their mirror average: mixed-centroid's single pass fails the
-#: contract's coordinate check (mean offset (-0.10, -0.30) px on the 8 supersampled markers,
-#: `markerbench check-plugin`), a bias the four mirror views cancel (mixed-centroid-tta passes).
-TTA_ONLY = ("mixed-centroid",)
+#: Models served only through their mirror average, because their single pass fails the
+#: contract's coordinate check (`markerbench check-plugin`) and the average passes:
+#: mixed-centroid (mean offset (-0.10, -0.30) px on the 8 supersampled markers, a bias the
+#: four views cancel) and hsmt4ft-medium (one clean marker 1.07 px off against 1.0; the
+#: average's worst is 0.63 px).
+TTA_ONLY = ("mixed-centroid", "hsmt4ft-medium")
 
 
 def tta_detector_class(base: str, models_dir: Path | None = None, views: int = 4) -> type[TtaPatchDetector]:
