@@ -52,6 +52,8 @@ def add_commands(subparsers: Any) -> None:
                         "doubles, the paper's 'typically two-fold')")
     t.add_argument("--mix", default=None, metavar="DATASET",
                    help="a second patch dataset: half of every epoch and of the validation set come from it")
+    t.add_argument("--mirror", action="store_true",
+                   help="mirror training images left-right / top-bottom at random (targets mapped)")
     t.add_argument("--patience", type=int, default=10, help="early-stopping patience in epochs (10)")
     t.add_argument("--seed", type=int, default=0, help="initialisation, shuffling and augmentation seed (0)")
     t.add_argument("--threads", type=int, default=1, help="torch threads (default 1: the machine is shared)")
@@ -108,7 +110,8 @@ def cmd_train(args: argparse.Namespace) -> int:
                           checkpoint_minutes=args.checkpoint_minutes, time_limit_minutes=args.time_limit_minutes,
                           heatmap_weight=args.heatmap_weight, progress=args.progress,
                           lr_decay_start=args.lr_decay_start, lr_final=args.lr_final,
-                          lr_peak=args.lr_peak, ema=args.ema, grow=args.grow, grow_var=args.grow_var, mix=args.mix)
+                          lr_peak=args.lr_peak, ema=args.ema, grow=args.grow, grow_var=args.grow_var,
+                          mix=args.mix, mirror=args.mirror)
         train(cfg)
     except (FileExistsError, FileNotFoundError, ValueError) as exc:
         print(f"markerbench train: error: {exc}", file=sys.stderr)

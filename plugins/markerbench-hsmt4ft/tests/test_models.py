@@ -277,3 +277,23 @@ def test_mixed_training_draws_half_of_each_batch_from_the_second_dataset(tmp_pat
     _same(_state(a), _state(b))
     with pytest.raises(ValueError, match="mix"):
         Trainer(_cfg(tmp_path / "c", mix="synthetic-hard")).setup()
+
+
+def test_random_mirrors_move_the_targets_with_the_image():
+    from markerbench_hsmt4ft.training.augment import random_mirrors
+
+    torch.manual_seed(0)
+    n = 64
+    x = torch.zeros(n, 1, 24, 24)
+    cols, rows = torch.randint(0, 24, (n,)), torch.randint(0, 24, (n,))
+    x[torch.arange(n), 0, rows, cols] = 1.0  # one bright pixel per image, at its target
+    xy_px = torch.stack([cols, rows], 1).float()
+    xy_px[0] = float("nan")  # a negative
+    xy = torch.where(torch.isnan(xy_px), torch.full_like(xy_px, 0.5), (xy_px + 0.5) / 24)
+    mx, mxy, mpx = random_mirrors(x, xy, xy_px)
+    where = torch.stack([mx[:, 0].amax(1).argmax(1), mx[:, 0].amax(2).argmax(1)], 1).float()
+    assert torch.equal(where[1:], mpx[1:])  # the bright pixel is where the mapped target says
+    assert torch.allclose(mxy[1:], (mpx[1:] + 0.5) / 24)
+    assert torch.isnan(mpx[0]).all() and torch.equal(mxy[0], torch.tensor([0.5, 0.5]))
+    flipped = (mpx[1:] != xy_px[1:]).any(1).float().mean()
+    assert 0.5 < float(flipped) < 0.95  # about 3/4 of the images get at least one mirror

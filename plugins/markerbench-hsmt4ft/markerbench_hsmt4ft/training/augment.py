@@ -104,3 +104,24 @@ def bayer_mosaic(x: torch.Tensor) -> torch.Tensor:
     gains = torch.stack([0.92 + 0.08 * (2 * torch.rand(b) - 1), torch.ones(b), 0.8 + 0.1 * (2 * torch.rand(b) - 1)], 1)
     rgb = x.expand(-1, 3, -1, -1) * gains[:, :, None, None]
     return C.rgb_to_raw(rgb, C.CFA.RG)
+
+
+def random_mirrors(x: torch.Tensor, xy: torch.Tensor, xy_px: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Mirror each image left-right and/or top-bottom with probability 1/2 each, targets mapped.
+
+    A mirrored Secchi disk is again one, so this only removes direction preferences the
+    generator has (synthetic-medium's light always comes from the upper half-plane) and
+    the network would otherwise learn. Normalised x -> 1 - x; pixel-centre x -> W - 1 - x;
+    a negative's (0.5, 0.5) and NaN stay as they are. Draws from torch's global generator.
+    """
+    b, _, h, w = x.shape
+    fx = torch.rand(b) < 0.5
+    fy = torch.rand(b) < 0.5
+    x = torch.where(fx[:, None, None, None], x.flip(-1), x)
+    x = torch.where(fy[:, None, None, None], x.flip(-2), x)
+    xy, xy_px = xy.clone(), xy_px.clone()
+    xy[fx, 0] = 1.0 - xy[fx, 0]
+    xy[fy, 1] = 1.0 - xy[fy, 1]
+    xy_px[fx, 0] = (w - 1) - xy_px[fx, 0]
+    xy_px[fy, 1] = (h - 1) - xy_px[fy, 1]
+    return x, xy, xy_px

@@ -31,7 +31,7 @@ import torch
 
 from ..catalog import PATCH, SPECS, ModelSpec
 from . import data as D
-from .augment import Augmenter, Curriculum
+from .augment import Augmenter, Curriculum, random_mirrors
 from .loss import eq3_loss, heatmap_loss
 from .grow import convs_of, identity_, insert_, parse_grow, set_held
 from .models import HeatmapNet, build, macs, transfer
@@ -39,7 +39,7 @@ from .models import HeatmapNet, build, macs, transfer
 DEFAULT_WORK = Path(".markerbench-cache") / "train"
 # Settings a resumed run must share with the checkpoint (the rest may change, e.g. epochs).
 FIXED_ON_RESUME = ("model", "dataset", "dataset_seed", "samples_per_epoch", "batch_size", "seed", "lr",
-                   "curriculum", "heatmap_weight", "val_n", "grow", "grow_var", "mix")
+                   "curriculum", "heatmap_weight", "val_n", "grow", "grow_var", "mix", "mirror")
 
 
 @dataclass
@@ -83,6 +83,8 @@ class TrainConfig:
     # A second patch dataset: half of every epoch (and of the validation set) comes from it,
     # so a model learns a harder domain without forgetting the main one.
     mix: str | None = None
+    # Random left-right / top-bottom mirrors of the training images (targets mapped).
+    mirror: bool = False
     progress: bool = True
     stop_after_steps: int | None = None  # for tests: behave as if killed after this many steps
 
@@ -372,7 +374,10 @@ class Trainer:
             for b in stream.iterate(st.step):
                 torch.manual_seed(D.hash_seed(cfg.seed, st.epoch, st.step, 1))
                 x = self.augment(b.x, stage) if (stage != "easy" or self.augment.bayer) else b.x
-                loss, _ = self.loss(D.Batch(x, b.xy, b.p, b.xy_px), train=True)
+                xy, xy_px = b.xy, b.xy_px
+                if cfg.mirror:
+                    x, xy, xy_px = random_mirrors(x, xy, xy_px)
+                loss, _ = self.loss(D.Batch(x, xy, b.p, xy_px), train=True)
                 self.opt.zero_grad(set_to_none=True)
                 loss.backward()
                 self.opt.step()
