@@ -79,7 +79,7 @@ SPECS: dict[str, ModelSpec] = {s.name: s for s in (
               "faster HSMT4FT (beyond the paper): stride-2 4x4 first conv, wider middle (8-24-24), ~0.38 M MACs"),
     ModelSpec("hsmt4ft-medium", "simple", 3,
               "HSMT4FT (SimpleConv) fine-tuned on synthetic-medium (tint, light gradient) mixed half and half "
-              "with synthetic-easy, blur from epoch 5 (beyond the paper); ONNX Runtime",
+              "with synthetic-easy, random mirrors, blur from epoch 5 (beyond the paper); ONNX Runtime",
               dataset="synthetic-medium", init_from="hsmt4ft"),
     ModelSpec("hsmt4ft-narrow", "narrow", 3,
               "faster HSMT4FT (beyond the paper): SimpleConv with 8 instead of 16 middle channels; ONNX Runtime"),

@@ -208,8 +208,8 @@ TTA2_MODELS = ("hsmt4ft",)
 #: Models served only through their mirror average, because their single pass fails the
 #: contract's coordinate check (`markerbench check-plugin`) and the average passes:
 #: mixed-centroid (mean offset (-0.10, -0.30) px on the 8 supersampled markers, a bias the
-#: four views cancel) and hsmt4ft-medium (one clean marker 1.07 px off against 1.0; the
-#: average's worst is 0.63 px).
+#: four views cancel) and hsmt4ft-medium (one clean marker 1.20 px off against 1.0; the
+#: average's worst is 0.57 px).
 TTA_ONLY = ("mixed-centroid", "hsmt4ft-medium")
 
 
