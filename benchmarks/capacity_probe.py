@@ -38,6 +38,15 @@ def fixed_set(ds, n: int) -> D.Batch:
 
 @torch.no_grad()
 def rmse_px(model: torch.nn.Module, b: D.Batch) -> float:
+    was = model.training
+    model.eval()  # batch-normalised nets: the running statistics, as exported
+    try:
+        return _rmse_px(model, b)
+    finally:
+        model.train(was)
+
+
+def _rmse_px(model: torch.nn.Module, b: D.Batch) -> float:
     sq, npos = 0.0, 0
     for s in range(0, len(b.x), 4096):
         _, parts = eq3_loss(model.logits(b.x[s : s + 4096]), b.xy[s : s + 4096], b.p[s : s + 4096], 24 * 24)
@@ -47,12 +56,17 @@ def rmse_px(model: torch.nn.Module, b: D.Batch) -> float:
 
 
 def probe(model_name: str, init: Path | None, n: int, epochs: int, lr: float, batch: int, every: int,
-          val: D.Batch, ds, seed: int) -> None:
+          val: D.Batch, ds, seed: int, bn: bool = False) -> None:
     torch.manual_seed(seed)
     model = build(model_name)
     if init is not None:
         model.load_state_dict(torch.load(init, map_location="cpu", weights_only=False)["model"])
     train = fixed_set(ds, n)
+    if bn:
+        from markerbench_hsmt4ft.training.reparam import BNConvStack
+
+        model = BNConvStack(model)
+        model.calibrate(train.x[:4096])
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=epochs, eta_min=lr / 100)
     t0 = time.perf_counter()
@@ -87,13 +101,14 @@ def main() -> None:
     ap.add_argument("--val-n", type=int, default=4000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--bn", action="store_true", help="train with BatchNorm after each hidden conv (foldable)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     init = None if str(args.init) == "none" else args.init
     ds = D.dataset("synthetic-easy")
     val = D.validation_set(ds, args.val_n)
     for n in (int(s) for s in args.sizes.split(",")):
-        probe(args.model, init, n, args.epochs, args.lr, args.batch, args.every, val, ds, args.seed)
+        probe(args.model, init, n, args.epochs, args.lr, args.batch, args.every, val, ds, args.seed, args.bn)
 
 
 if __name__ == "__main__":

@@ -54,6 +54,9 @@ def add_commands(subparsers: Any) -> None:
                    help="a second patch dataset: half of every epoch and of the validation set come from it")
     t.add_argument("--mirror", action="store_true",
                    help="mirror training images left-right / top-bottom at random (targets mapped)")
+    t.add_argument("--equivariant", default=None, choices=["d2"],
+                   help="train the stack mirror-equivariant (d2: left-right, top-bottom, 180 deg; weight-tied "
+                        "group convolutions); the export is the same plain network")
     t.add_argument("--patience", type=int, default=10, help="early-stopping patience in epochs (10)")
     t.add_argument("--seed", type=int, default=0, help="initialisation, shuffling and augmentation seed (0)")
     t.add_argument("--threads", type=int, default=1, help="torch threads (default 1: the machine is shared)")
@@ -111,7 +114,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                           heatmap_weight=args.heatmap_weight, progress=args.progress,
                           lr_decay_start=args.lr_decay_start, lr_final=args.lr_final,
                           lr_peak=args.lr_peak, ema=args.ema, grow=args.grow, grow_var=args.grow_var,
-                          mix=args.mix, mirror=args.mirror)
+                          mix=args.mix, mirror=args.mirror, equivariant=args.equivariant)
         train(cfg)
     except (FileExistsError, FileNotFoundError, ValueError) as exc:
         print(f"markerbench train: error: {exc}", file=sys.stderr)

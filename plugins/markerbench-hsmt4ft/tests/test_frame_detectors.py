@@ -20,7 +20,11 @@ from markerbench_hsmt4ft.frame_scenes import random_frame
 FRAME = {c.name: c for c in shipped_frame_detectors()}
 NAMES = sorted(FRAME)
 PLUGIN_ROOT = Path(__file__).resolve().parent.parent
-CHECKPOINT = PLUGIN_ROOT / "checkpoints" / "mixed-centroid" / "best.pt"
+REPO_ROOT = PLUGIN_ROOT.parent.parent
+#: the checkpoint the shipped whole-frame Mixed Centroid was exported from (its manifest says which)
+_FRAME_MANIFEST = MODELS_DIR / "mixed-centroid-frame.json"
+CHECKPOINT = (REPO_ROOT / json.loads(_FRAME_MANIFEST.read_text())["checkpoint"]["path"] if _FRAME_MANIFEST.exists()
+              else PLUGIN_ROOT / "checkpoints" / "mixed-centroid" / "best.pt")
 #: Every marker of the test frames must be found this close. mixed-centroid-frame runs a
 #: patch-trained network whose 'same' padding inside each 24x24 patch becomes real
 #: neighbouring pixels on a frame; that costs it accuracy (see the README), hence its
@@ -200,7 +204,7 @@ def _torch_models():
     man = json.loads((MODELS_DIR / "mixed-centroid-frame.json").read_text())
     assert man["checkpoint"]["sha256"] == sha256(CHECKPOINT), (
         "models/mixed-centroid-frame.onnx was exported from another checkpoint: regenerate it with "
-        "`markerbench export mixed-centroid --frame --work plugins/markerbench-hsmt4ft/checkpoints/mixed-centroid`")
+        f"`markerbench export mixed-centroid --frame --work {CHECKPOINT.parent}`")
     model, _, _ = load_checkpoint("mixed-centroid", CHECKPOINT.parent)
     return torch, model, MixedCentroidFrame(model, man["stride"]).eval(), man
 

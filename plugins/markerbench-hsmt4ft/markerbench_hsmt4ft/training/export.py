@@ -168,9 +168,7 @@ def export(model_name: str, work: str | Path | None = None, models_dir: str | Pa
     ck = torch.load(best, map_location="cpu", weights_only=False)
     last = work / "last.pt"
     run_state = torch.load(last, map_location="cpu", weights_only=False)["state"] if last.exists() else {}
-    model = build(model_name)
-    model.load_state_dict(ck["model"])
-    model.eval()
+    model = restore(model_name, ck)
     cfg = ck["config"]
     dataset = cfg["dataset"]
     fully_conv = spec.fully_conv and not isinstance(model, MixedCentroid)
@@ -201,7 +199,7 @@ def export(model_name: str, work: str | Path | None = None, models_dir: str | Pa
                      "batch_size": cfg["batch_size"], "lr": cfg["lr"], "patience": cfg["patience"],
                      "lr_schedule": {k: cfg.get(k) for k in ("lr_decay_start", "lr_final", "lr_peak")},
                      "ema": cfg.get("ema"), "work": cfg.get("work"),
-                     "mix": cfg.get("mix"), "mirror": cfg.get("mirror"),
+                     "mix": cfg.get("mix"), "mirror": cfg.get("mirror"), "equivariant": cfg.get("equivariant"),
                      "grow": cfg.get("grow"), "grow_var": cfg.get("grow_var") if cfg.get("grow") else None,
                      "curriculum": cfg["curriculum"], "threads": cfg["threads"],
                      "samples_seen": run_state.get("samples_seen", ck.get("samples_seen")),
@@ -438,10 +436,17 @@ def load_checkpoint(model_name: str, work: str | Path | None) -> tuple[nn.Module
     if not best.exists():
         raise FileNotFoundError(f"{best} not found: run `markerbench train {model_name}` first (or pass --work)")
     ck = torch.load(best, map_location="cpu", weights_only=False)
-    model = build(model_name)
+    return restore(model_name, ck), ck, best
+
+
+def restore(model_name: str, ck: dict[str, Any]) -> nn.Module:
+    """The checkpoint's network in eval mode; a weight-tied (``--equivariant``) one as its
+    plain ConvStack, so the exported graph is the catalogue's architecture."""
+    model = build(model_name, ck.get("config", {}).get("equivariant"))
     model.load_state_dict(ck["model"])
-    model.eval()
-    return model, ck, best
+    if hasattr(model, "to_plain"):
+        model = model.to_plain()
+    return model.eval()
 
 
 def export_frame(model_name: str = "mixed-centroid", work: str | Path | None = None,

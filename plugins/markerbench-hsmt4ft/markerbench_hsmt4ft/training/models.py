@@ -188,8 +188,15 @@ class MixedCentroid(nn.Module):
         return torch.sigmoid(self.logits(x))
 
 
-def build(name: str) -> nn.Module:
-    """A freshly initialised network for catalogue model ``name``."""
+def build(name: str, equivariant: str | None = None) -> nn.Module:
+    """A freshly initialised network for catalogue model ``name``; ``equivariant="d2"``:
+    its mirror-equivariant weight-tied form (``equivariant.py``)."""
+    if equivariant == "d2":
+        from .equivariant import build_d2
+
+        return build_d2(name)
+    if equivariant is not None:
+        raise ValueError(f"--equivariant {equivariant!r}: the only symmetry offered is 'd2' (the patch's mirrors)")
     arch = SPECS[name].arch
     if arch == "simple":
         return simple_conv(3)
@@ -220,6 +227,8 @@ def build(name: str) -> nn.Module:
 
 def macs(model: nn.Module, size: int = PATCH) -> int:
     """Multiply-adds of one forward pass on a size x size patch (convs and linears)."""
+    if hasattr(model, "to_plain"):  # a weight-tied stack costs what its plain form does
+        model = model.to_plain()
     total = 0
     hooks = []
 

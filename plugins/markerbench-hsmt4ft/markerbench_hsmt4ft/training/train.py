@@ -39,7 +39,7 @@ from .models import HeatmapNet, build, macs, transfer
 DEFAULT_WORK = Path(".markerbench-cache") / "train"
 # Settings a resumed run must share with the checkpoint (the rest may change, e.g. epochs).
 FIXED_ON_RESUME = ("model", "dataset", "dataset_seed", "samples_per_epoch", "batch_size", "seed", "lr",
-                   "curriculum", "heatmap_weight", "val_n", "grow", "grow_var", "mix", "mirror")
+                   "curriculum", "heatmap_weight", "val_n", "grow", "grow_var", "mix", "mirror", "equivariant")
 
 
 @dataclass
@@ -85,6 +85,9 @@ class TrainConfig:
     mix: str | None = None
     # Random left-right / top-bottom mirrors of the training images (targets mapped).
     mirror: bool = False
+    # "d2": train the stack in its mirror-equivariant weight-tied form (``equivariant.py``);
+    # export writes the same plain architecture.
+    equivariant: str | None = None
     progress: bool = True
     stop_after_steps: int | None = None  # for tests: behave as if killed after this many steps
 
@@ -145,6 +148,19 @@ def ema_avg_fn(decay: float):
     return avg
 
 
+def transfer_tied(model: torch.nn.Module, ck: dict[str, Any], src: Path, equivariant: str | None) -> list[str]:
+    """--init-from between weight-tied nets: only a checkpoint of the same form and shapes."""
+    theirs = ck.get("config", {}).get("equivariant")
+    if theirs != equivariant:
+        raise ValueError(f"--init-from {src}: it was trained with equivariant={theirs!r}, this run has "
+                         f"{equivariant!r}; tied and plain weights do not transfer")
+    own = model.state_dict()
+    if {k: tuple(v.shape) for k, v in own.items()} != {k: tuple(v.shape) for k, v in ck["model"].items()}:
+        raise ValueError(f"--init-from {src}: its weight-tied shapes differ from this model's")
+    model.load_state_dict(ck["model"])
+    return list(own)
+
+
 def resolve_init(ref: str, work_root: Path) -> Path:
     """``--init-from``: a checkpoint file, or a model name (its ``best.pt`` under the work root)."""
     p = Path(ref)
@@ -186,7 +202,9 @@ class Trainer:
         self.work.mkdir(parents=True, exist_ok=True)
         last = self.work / "last.pt"
         torch.manual_seed(cfg.seed)
-        self.model = build(cfg.model)
+        if cfg.equivariant and cfg.grow:
+            raise ValueError("--grow and --equivariant cannot be combined (a held identity layer is not weight-tied)")
+        self.model = build(cfg.model, cfg.equivariant)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
         self.state = State()
         self.transfer_note: dict[str, Any] | None = None
@@ -209,7 +227,10 @@ class Trainer:
         elif cfg.init_from:
             src = resolve_init(cfg.init_from, self.work.parent)
             ck = torch.load(src, map_location="cpu", weights_only=False)
-            copied = transfer(self.model, ck["model"])
+            if cfg.equivariant or ck.get("config", {}).get("equivariant"):
+                copied = transfer_tied(self.model, ck, src, cfg.equivariant)
+            else:
+                copied = transfer(self.model, ck["model"])
             if not copied:
                 raise ValueError(f"--init-from {src}: no weights matched {cfg.model}")
             self.transfer_note = {"from": str(src), "model": ck.get("config", {}).get("model"), "copied": copied}
