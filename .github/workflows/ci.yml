@@ -37,7 +37,7 @@ jobs:
       - name: Install (README "Run the tests")
         run: |
           python -m pip install --upgrade pip
-          pip install -e ".[test]" -e plugins/markerbench-opencv -e plugins/markerbench-hsmt4ft
+          pip install -e ".[test]" -e plugins/markerbench-opencv -e "plugins/markerbench-hsmt4ft[train]"
 
       - name: Tests
         run: python -m pytest
