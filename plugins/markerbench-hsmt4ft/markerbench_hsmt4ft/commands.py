@@ -34,7 +34,8 @@ def add_commands(subparsers: Any) -> None:
     t.add_argument("--epochs", type=int, default=100, help="maximum epochs (default 100)")
     t.add_argument("--samples-per-epoch", type=int, default=64000,
                    help="fresh train samples per epoch, half positives (default 64,000)")
-    t.add_argument("--batch-size", type=int, default=256, help="mini-batch size (default 256)")
+    t.add_argument("--batch-size", type=int, default=None,
+                   help="mini-batch size (default 32, the authors'; on --resume the checkpoint's)")
     t.add_argument("--val-n", type=int, default=4000, help="validation samples: the first N of the tune split (4000)")
     t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (1e-3, the paper's)")
     t.add_argument("--lr-decay-start", type=int, default=None, metavar="EPOCH",

@@ -161,6 +161,23 @@ def test_training_resumes_exactly(tmp_path):
         train(_cfg(straight, resume=True, batch_size=8))
 
 
+def test_batch_size_defaults_to_32_and_a_resume_keeps_the_checkpoints(tmp_path):
+    from markerbench_hsmt4ft.training.train import DEFAULT_BATCH_SIZE, train
+
+    assert DEFAULT_BATCH_SIZE == 32
+    fresh, straight, killed = tmp_path / "f", tmp_path / "a", tmp_path / "b"
+    train(_cfg(fresh, batch_size=None, epochs=1, samples_per_epoch=64))
+    ck = _state(fresh)
+    adam_steps = int(ck["optimizer"]["state"][0]["step"])
+    assert ck["config"]["batch_size"] == 32 and adam_steps == 2  # 64 samples in batches of 32
+    # a run at batch 16, killed, then resumed without --batch-size: it goes on at 16, exactly
+    train(_cfg(straight))
+    train(_cfg(killed, stop_after_steps=4))
+    train(_cfg(killed, resume=True, batch_size=None))
+    assert _state(killed)["config"]["batch_size"] == 16
+    _same(_state(straight), _state(killed))
+
+
 def test_ema_weights_are_validated_saved_and_resumed(tmp_path):
     from markerbench_hsmt4ft.training.train import Trainer, train
 

@@ -41,6 +41,14 @@ DEFAULT_WORK = Path(".markerbench-cache") / "train"
 FIXED_ON_RESUME = ("model", "dataset", "dataset_seed", "samples_per_epoch", "batch_size", "seed", "lr",
                    "curriculum", "heatmap_weight", "val_n", "grow", "grow_var", "mix", "mirror", "equivariant")
 
+# Mini-batch size when none is given: 32, the authors' notebook's for SimpleConv. On a CPU
+# it costs about what 256 does per sample (forward + backward, 1 thread: 4,040 vs 4,426
+# samples/s) and takes 8x the Adam steps, which is what these small nets were short of
+# (README, "Batch size"). A resumed run keeps its checkpoint's; runs before this default
+# existed used 256.
+DEFAULT_BATCH_SIZE = 32
+LEGACY_BATCH_SIZE = 256
+
 
 @dataclass
 class TrainConfig:
@@ -49,7 +57,7 @@ class TrainConfig:
     dataset_seed: int | None = None
     epochs: int = 100
     samples_per_epoch: int = 64000
-    batch_size: int = 256
+    batch_size: int | None = None  # None: the checkpoint's on --resume, else DEFAULT_BATCH_SIZE
     val_n: int = 4000
     lr: float = 1e-3
     patience: int = 10
@@ -212,6 +220,8 @@ class Trainer:
             if not cfg.resume:
                 raise FileExistsError(f"{last} exists: pass --resume to continue it, or --fresh to start over")
             ck = torch.load(last, map_location="cpu", weights_only=False)
+            if cfg.batch_size is None:
+                cfg.batch_size = ck["config"].get("batch_size", LEGACY_BATCH_SIZE)
             for key in FIXED_ON_RESUME:
                 # a key older checkpoints lack had its default then
                 if ck["config"].get(key, getattr(TrainConfig, key, None)) != asdict(cfg).get(key):
@@ -234,6 +244,10 @@ class Trainer:
             if not copied:
                 raise ValueError(f"--init-from {src}: no weights matched {cfg.model}")
             self.transfer_note = {"from": str(src), "model": ck.get("config", {}).get("model"), "copied": copied}
+        if cfg.batch_size is None:
+            cfg.batch_size = DEFAULT_BATCH_SIZE
+        if cfg.batch_size < 1:
+            raise ValueError(f"--batch-size {cfg.batch_size}: must be at least 1")
         self.grow_plan = parse_grow(cfg.grow, self.model)
         resumed = last.exists() and not cfg.fresh
         if not resumed:
