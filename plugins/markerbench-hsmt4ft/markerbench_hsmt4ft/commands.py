@@ -36,7 +36,8 @@ def add_commands(subparsers: Any) -> None:
                    help="fresh train samples per epoch, half positives (default 64,000)")
     t.add_argument("--batch-size", type=int, default=None,
                    help="mini-batch size (default 32, the authors'; on --resume the checkpoint's)")
-    t.add_argument("--val-n", type=int, default=4000, help="validation samples: the first N of the tune split (4000)")
+    t.add_argument("--val-n", type=int, default=None,
+                   help="validation samples: the first N of the tune split (default 16,000; on --resume the checkpoint's)")
     t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (1e-3, the paper's)")
     t.add_argument("--lr-decay-start", type=int, default=None, metavar="EPOCH",
                    help="cosine-decay the learning rate from this epoch to --lr-final at --epochs (may be set on --resume)")

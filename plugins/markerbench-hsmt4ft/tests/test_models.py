@@ -178,6 +178,22 @@ def test_batch_size_defaults_to_32_and_a_resume_keeps_the_checkpoints(tmp_path):
     _same(_state(straight), _state(killed))
 
 
+def test_val_n_defaults_to_16000_and_a_resume_keeps_the_checkpoints(tmp_path, monkeypatch):
+    from markerbench_hsmt4ft.training import train as T
+
+    assert T.DEFAULT_VAL_N == 16000
+    monkeypatch.setattr(T, "DEFAULT_VAL_N", 40)  # the default's path, at a test's size
+    fresh, killed = tmp_path / "f", tmp_path / "b"
+    T.train(_cfg(fresh, val_n=None, epochs=1))
+    assert _state(fresh)["config"]["val_n"] == 40
+    # a run validated on 32 samples, killed, then resumed without --val-n: it keeps 32
+    T.train(_cfg(killed, stop_after_steps=4))
+    T.train(_cfg(killed, resume=True, val_n=None))
+    assert _state(killed)["config"]["val_n"] == 32
+    with pytest.raises(ValueError, match="val-n"):
+        T.train(_cfg(tmp_path / "z", val_n=0))
+
+
 def test_ema_weights_are_validated_saved_and_resumed(tmp_path):
     from markerbench_hsmt4ft.training.train import Trainer, train
 

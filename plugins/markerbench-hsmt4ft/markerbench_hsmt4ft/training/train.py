@@ -48,6 +48,12 @@ FIXED_ON_RESUME = ("model", "dataset", "dataset_seed", "samples_per_epoch", "bat
 # existed used 256.
 DEFAULT_BATCH_SIZE = 32
 LEGACY_BATCH_SIZE = 256
+# Validation samples when none are given. The first 4,000 of the tune split read about 5 %
+# low: the same hsmt4ft weights score 0.0880 px on them, 0.0922 on the first 16,000 (and
+# 0.0923 on 32,000 test samples), so a 4,000-sample validation flattered every figure. A resumed
+# run keeps its checkpoint's; runs before this default existed used 4,000.
+DEFAULT_VAL_N = 16000
+LEGACY_VAL_N = 4000
 
 
 @dataclass
@@ -58,7 +64,7 @@ class TrainConfig:
     epochs: int = 100
     samples_per_epoch: int = 64000
     batch_size: int | None = None  # None: the checkpoint's on --resume, else DEFAULT_BATCH_SIZE
-    val_n: int = 4000
+    val_n: int | None = None  # None: the checkpoint's on --resume, else DEFAULT_VAL_N
     lr: float = 1e-3
     patience: int = 10
     seed: int = 0
@@ -222,6 +228,8 @@ class Trainer:
             ck = torch.load(last, map_location="cpu", weights_only=False)
             if cfg.batch_size is None:
                 cfg.batch_size = ck["config"].get("batch_size", LEGACY_BATCH_SIZE)
+            if cfg.val_n is None:
+                cfg.val_n = ck["config"].get("val_n", LEGACY_VAL_N)
             for key in FIXED_ON_RESUME:
                 # a key older checkpoints lack had its default then
                 if ck["config"].get(key, getattr(TrainConfig, key, None)) != asdict(cfg).get(key):
@@ -246,6 +254,10 @@ class Trainer:
             self.transfer_note = {"from": str(src), "model": ck.get("config", {}).get("model"), "copied": copied}
         if cfg.batch_size is None:
             cfg.batch_size = DEFAULT_BATCH_SIZE
+        if cfg.val_n is None:
+            cfg.val_n = DEFAULT_VAL_N
+        if cfg.val_n < 1:
+            raise ValueError(f"--val-n {cfg.val_n}: must be at least 1")
         if cfg.batch_size < 1:
             raise ValueError(f"--batch-size {cfg.batch_size}: must be at least 1")
         self.grow_plan = parse_grow(cfg.grow, self.model)
