@@ -10,7 +10,10 @@ training targets use the inverse, ``(x + 0.5) / W``). The score is the confidenc
 from __future__ import annotations
 
 import json
+import os
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Callable, ClassVar, Sequence
 
@@ -78,14 +81,39 @@ def read_manifest(name: str, models_dir: Path | None = None) -> dict[str, Any]:
         return {}
 
 
+def thread_budget(threads: int | None) -> int:
+    """The number of threads ``threads`` stands for: itself, or (None) the CPUs this process may use."""
+    if threads:
+        return max(1, int(threads))
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+#: Guards the lazy creation of a session, which the data-parallel workers may race for.
+_SESSION_LOCK = threading.Lock()
+
+
 class LazySession:
     """An ONNX Runtime session for ``model_path``, made on first use and remade when
-    ``set_threads`` changes the thread count (shared by the patch and frame detectors)."""
+    ``set_threads`` changes the thread count (shared by the patch and frame detectors).
+
+    ``data_parallel`` False: one run at a time, spread over ``threads`` intra-op threads
+    (what one large whole-frame input needs). True: ``workers`` (= the thread budget)
+    Python threads each run a share of the batch on a 1-thread session at the same time;
+    ONNX Runtime's ``run`` may be called concurrently and releases the GIL. For the small
+    patch nets that is 5-50 % faster than intra-op threading on these two cores (the
+    layers are too small to split well; ``benchmarks/onnx_threading.py`` measures it).
+    """
 
     model_path: ClassVar[Path]
+    data_parallel: ClassVar[bool] = False
     threads: int | None
     _session: Any = None
     _session_threads: int | None = None
+    _pool: ThreadPoolExecutor | None = None
+    _pool_key: tuple[int, int] = (0, 0)
     _input: str = "image"
     _output: str = "xyp"
 
@@ -95,13 +123,44 @@ class LazySession:
             self._session = None  # rebuilt lazily with the new thread count
 
     @property
+    def workers(self) -> int:
+        """Concurrent runs: the thread budget when data-parallel, else 1."""
+        return thread_budget(getattr(self, "threads", None)) if self.data_parallel else 1
+
+    @property
     def session(self) -> Any:
         if self._session is None:
-            self._session = make_session(self.model_path, self.threads)
-            self._session_threads = self.threads
-            self._input = self._session.get_inputs()[0].name
-            self._output = self._session.get_outputs()[0].name
+            with _SESSION_LOCK:
+                if self._session is None:
+                    intra = 1 if self.workers > 1 else self.threads
+                    session = make_session(self.model_path, intra)
+                    self._input = session.get_inputs()[0].name
+                    self._output = session.get_outputs()[0].name
+                    self._session_threads = self.threads
+                    self._session = session
         return self._session
+
+    def map_runs(self, fn: Callable[[np.ndarray], np.ndarray], chunks: list[np.ndarray]) -> list[np.ndarray]:
+        """``[fn(c) for c in chunks]``, on ``workers`` threads when there is more than one chunk."""
+        workers = self.workers
+        if workers <= 1 or len(chunks) <= 1:
+            return [fn(c) for c in chunks]
+        if self._pool is None or self._pool_key != (workers, os.getpid()):  # a forked child has no pool threads
+            self._close_pool()
+            self._pool = ThreadPoolExecutor(workers, thread_name_prefix=f"{type(self).__name__}-run")
+            self._pool_key = (workers, os.getpid())
+        return list(self._pool.map(fn, chunks))
+
+    def _close_pool(self) -> None:
+        if self._pool is not None:
+            if self._pool_key[1] == os.getpid():
+                self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def __del__(self) -> None:
+        pool = self.__dict__.get("_pool")
+        if pool is not None:
+            pool.shutdown(wait=False)
 
 
 class OnnxPatchDetector(LazySession, Detector):
@@ -113,6 +172,7 @@ class OnnxPatchDetector(LazySession, Detector):
 
     model_path: ClassVar[Path]
     spec: ClassVar[ModelSpec]
+    data_parallel: ClassVar[bool] = True
     #: Whose manifest holds the measured batch size (the model file's stem by default).
     manifest_name: ClassVar[str | None] = None
     #: Network passes per image (test-time augmentation runs several).
@@ -169,9 +229,15 @@ class OnnxPatchDetector(LazySession, Detector):
 
 
     def predict(self, x: np.ndarray) -> np.ndarray:
-        """(B, 1, 24, 24) float32 -> (B, C): normalised x, y (pixel-edge units) and confidence."""
+        """(B, 1, 24, 24) float32 -> (B, C): normalised x, y (pixel-edge units) and confidence.
+
+        Runs batches of ``batch_size`` (measured at export on one thread, which is what
+        each data-parallel worker has), smaller when that leaves a worker idle.
+        """
         bs = max(1, int(self.batch_size))
-        return np.concatenate([self.run_raw(x[i : i + bs]) for i in range(0, len(x), bs)])
+        if self.workers > 1:
+            bs = min(bs, max(1, -(-len(x) // self.workers)))
+        return np.concatenate(self.map_runs(self.run_raw, [x[i : i + bs] for i in range(0, len(x), bs)]))
 
 
 class TtaPatchDetector(OnnxPatchDetector):

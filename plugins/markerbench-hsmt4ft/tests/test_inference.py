@@ -66,6 +66,51 @@ def test_batches_are_split_and_threads_recreate_the_session():
     assert det.session is s2
 
 
+@need_model
+def test_data_parallel_runs_match_one_run_at_a_time():
+    """Shards run on the thread budget's workers give the same outputs as serial batches."""
+    rng = np.random.default_rng(1)
+    ims = rng.integers(0, 256, (37, 24, 24), dtype=np.uint8)
+    serial = SHIPPED["hsmt4ft"]()
+    serial.set_threads(1)
+    assert serial.workers == 1
+    ref = serial.detect_batch(ims)
+    par = SHIPPED["hsmt4ft"]()
+    par.set_threads(3)
+    par.batch_size = 8
+    assert par.workers == 3
+    out = par.detect_batch(ims)
+    assert par._pool is not None and par._pool_key[0] == 3  # the work was really spread over workers
+    assert all(np.allclose(a.xy, b.xy, atol=1e-5) and np.allclose(a.score, b.score, atol=1e-5) for a, b in zip(ref, out))
+    par.set_threads(2)
+    again = par.detect_batch(ims)
+    assert par._pool_key[0] == 2
+    assert all(np.allclose(a.xy, b.xy, atol=1e-5) for a, b in zip(ref, again))
+
+
+def test_predict_gives_every_worker_a_share_of_a_small_call():
+    """A call smaller than workers x batch_size is cut so that no worker sits idle."""
+    from markerbench_hsmt4ft.onnx_detector import OnnxPatchDetector
+
+    class Fake(OnnxPatchDetector):
+        name = "fake-shards"
+        model_path = MODELS_DIR / "absent.onnx"
+
+        def __init__(self):
+            self.threads, self.batch_size, self.calls = 2, 256, []
+
+        def run_raw(self, x):
+            self.calls.append(len(x))
+            return np.tile([0.5, 0.5, 1.0], (len(x), 1))
+
+    fake = Fake()
+    assert fake.predict(np.zeros((100, 1, 24, 24), np.float32)).shape == (100, 3)
+    assert sorted(fake.calls) == [50, 50]
+    fake.calls, fake.threads = [], 1
+    fake.predict(np.zeros((100, 1, 24, 24), np.float32))
+    assert fake.calls == [100]
+
+
 def test_missing_model_is_an_absence(tmp_path):
     assert shipped_detectors(tmp_path) == []
     if "hsmt4ft" in SHIPPED:
