@@ -21,6 +21,7 @@ from .dataset import Chunk, Dataset
 from .detector import Detections, Detector, validate_detections
 from .errors import DetectorError
 from .metrics import DEFAULT_RADIUS_PX, PatchPredictions, PatchScorer, choose_threshold
+from .peak import peak_gflops, peak_how
 from .predictions import PredictionWriter, cache_name, to_records
 from .timing import measure
 from .variants import row_key, variant_fields
@@ -202,20 +203,19 @@ METRIC_KEYS = ("n_samples", "n_positive", "rmse_px", "rmse_axis_px", "median_err
                "recall", "f1", "accuracy", "threshold", "fps_single", "fps_batch")
 
 
-#: fp32 peak of this class of machine (2 cores with AVX2 FMA at ~3.5 GHz: 2 x 2 x 8 x 2 x 3.5),
-#: the issue's figure; a fraction of it says how well a network uses the CPU.
-FP32_PEAK_GFLOPS = 224.0
-
-
 def effective_gflops(det: Detector, row: dict[str, Any]) -> dict[str, Any]:
-    """2 x multiply-adds x images/s for networks that declare their MACs (``macs_per_image``)."""
+    """2 x multiply-adds x images/s for networks that declare their MACs (``macs_per_image``),
+    and its share of the machine's measured fp32 peak for the row's threads (see peak.py)."""
     macs = getattr(det, "macs_per_image", None)
     rates = [r for r in (row.get("fps_single"), row.get("fps_batch")) if r]
     if not macs or not rates:
         return {}
     g = 2.0 * macs * max(rates) / 1e9
-    return {"macs_per_image": int(macs), "gflops_effective": g, "peak_fraction": g / FP32_PEAK_GFLOPS,
-            "peak_gflops_assumed": FP32_PEAK_GFLOPS}
+    out: dict[str, Any] = {"macs_per_image": int(macs), "gflops_effective": g}
+    peak = peak_gflops(row.get("threads"))
+    if peak:
+        out.update({"peak_fraction": g / peak, "peak_gflops": peak, "peak_how": peak_how()})
+    return out
 
 
 def base_row(det: Detector, plugin: dict[str, str], dataset: Dataset, settings: RunSettings,

@@ -301,7 +301,7 @@ def extended_table(results: Mapping[str, Any]) -> Table:
         columns.insert(-2, Column("GFLOP/s (peak)", lambda r: r, _gflops, keep=True))
     table = _build(result_rows(results), columns, [BEST_NOTE])
     if any(r.get("gflops_effective") for r in result_rows(results)):
-        table.notes.append(GFLOPS_NOTE)
+        table.notes.append(gflops_note(result_rows(results)))
     # The FPS columns format the whole row, so bold them by hand.
     _bold_fps(table, result_rows(results))
     return table
@@ -323,15 +323,25 @@ def _bold_fps(table: Table, rows: Sequence[Mapping[str, Any]]) -> None:
                 table.rows[i][j].bold = True
 
 
-GFLOPS_NOTE = ("GFLOP/s (peak): 2 x the network's multiply-adds per image x the best FPS, and its share of an "
-               "assumed fp32 peak of 224 GFLOP/s for both cores (AVX2 FMA); networks only.")
+def gflops_note(rows: Sequence[Mapping[str, Any]]) -> str:
+    """How the GFLOP/s column was made, with the peak its shares are of."""
+    head = "GFLOP/s (peak): 2 x the network's multiply-adds per image x the best FPS"
+    measured = [r for r in rows if fmt.number(r.get("peak_gflops")) and r.get("peak_how")]
+    if measured:
+        peaks = sorted({f"{fmt.number(r['peak_gflops']):.0f}" for r in measured}, key=float)
+        return (f"{head}, and its share of this machine's fp32 peak for the row's threads, "
+                f"{measured[0]['peak_how']} ({' / '.join(peaks)} GFLOP/s here); networks only.")
+    if any(r.get("peak_gflops_assumed") for r in rows):  # results written before the peak was measured
+        return f"{head}, and its share of an assumed fp32 peak of 224 GFLOP/s for both cores; networks only."
+    return f"{head}; networks only (the peak could not be measured)."
 
 
 def _gflops(row: Mapping[str, Any]) -> str:
     g = fmt.number(row.get("gflops_effective"))
     if g is None:
         return fmt.DASH
-    return f"{g:.1f} ({100 * (fmt.number(row.get('peak_fraction')) or 0):.0f} %)"
+    share = fmt.number(row.get("peak_fraction"))
+    return f"{g:.1f}" if share is None else f"{g:.1f} ({100 * share:.0f} %)"
 
 
 def _n_pos(value: tuple[Any, Any]) -> str:
