@@ -46,6 +46,27 @@ class Detections:
         return cls(np.zeros((0, 2)), np.zeros(0))
 
     @classmethod
+    def singles(cls, xy: np.ndarray, score: np.ndarray) -> list["Detections"]:
+        """One single-candidate Detections per image from (B, 2) ``xy`` and (B,) ``score``.
+
+        What a batched patch detector returns; the arrays are converted and checked once
+        for the whole batch instead of once per image (about 1 us less per image).
+        """
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        score = np.asarray(score, dtype=np.float64).reshape(-1)
+        if len(score) != len(xy):
+            raise ValueError(f"Detections.singles: {len(xy)} points but {len(score)} scores")
+        new, put = object.__new__, object.__setattr__  # the fields are already what __post_init__ makes
+        out = []
+        for p, s in zip(xy[:, None, :], score[:, None]):
+            d = new(cls)
+            put(d, "xy", p)
+            put(d, "score", s)
+            put(d, "ids", None)
+            out.append(d)
+        return out
+
+    @classmethod
     def single(cls, x: float, y: float, score: float) -> "Detections":
         return cls(np.array([[x, y]], dtype=np.float64), np.array([score], dtype=np.float64))
 

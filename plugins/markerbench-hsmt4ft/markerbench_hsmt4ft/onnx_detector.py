@@ -225,7 +225,7 @@ class OnnxPatchDetector(LazySession, Detector):
             score = np.ones(b)
         else:
             score = out[:, 2]
-        return [Detections(xy[i : i + 1], score[i : i + 1]) for i in range(b)]
+        return Detections.singles(xy, score)
 
 
     def predict(self, x: np.ndarray) -> np.ndarray:
