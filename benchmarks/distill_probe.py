@@ -10,8 +10,17 @@ single pass at the same cost.
 
     python benchmarks/distill_probe.py --minutes 30 --alpha 1 --threads 2
 
-Prints the validation rmse_axis (px, positives) of the EMA student every ``--every`` steps.
-Needs the plugin's train extra.
+Prints the validation rmse_axis (px, positives) of the EMA student every ``--every`` steps;
+``--save DIR`` also keeps it as DIR/best.pt for ``markerbench export``. Needs the plugin's
+train extra.
+
+Result at batch 16 (session 8: ``--init checkpoints/hsmt4ft-bs16b/best.pt --alpha 1
+--lr 5e-5 --ema 0.9999 --batch 16 --val-n 16000 --threads 1``, beside a plain
+``markerbench train`` run from the same start at the same rate): the teacher's average read
+0.0519 px, the student went 0.0876 -> 0.0886 px in 1.0 M samples (15 min, ~1,000/s: the
+four teacher passes halve the rate), while the plain run was at 0.0882 after the same 15
+minutes and 0.0873 after 2.9 M samples. Distilling towards the mirror average does not beat
+the ground truth here (an exact target; the teacher's own 0.05 px error is added to it).
 """
 
 from __future__ import annotations
@@ -59,9 +68,13 @@ def main() -> None:
     ap.add_argument("--val-n", type=int, default=4000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--save", type=Path, default=None,
+                    help="write the EMA student as DIR/best.pt (for `markerbench export hsmt4ft --work DIR`) at "
+                         "every validation and at the end")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    state = torch.load(args.init, map_location="cpu", weights_only=False)["model"]
+    init_ck = torch.load(args.init, map_location="cpu", weights_only=False)
+    state = init_ck["model"]
     teacher, student = build("hsmt4ft"), build("hsmt4ft")
     teacher.load_state_dict(state)
     student.load_state_dict(state)
@@ -90,12 +103,36 @@ def main() -> None:
             ema.update_parameters(student)
             step += 1
             if step % args.every == 0:
+                r = rmse_px(ema.module, val)
                 print(f"  step {step:6d} ({step * args.batch / 1e6:.2f} M samples, {time.perf_counter() - t0:.0f} s): "
-                      f"EMA student {rmse_px(ema.module, val):.4f} px", flush=True)
+                      f"EMA student {r:.4f} px", flush=True)
+                if args.save:
+                    save(args, init_ck, ema.module, step, r, time.perf_counter() - t0)
             if frac >= 1.0:
                 break
         epoch += 1
-    print(f"end: EMA student {rmse_px(ema.module, val):.4f} px after {step * args.batch / 1e6:.2f} M samples", flush=True)
+    r = rmse_px(ema.module, val)
+    print(f"end: EMA student {r:.4f} px after {step * args.batch / 1e6:.2f} M samples", flush=True)
+    if args.save:
+        save(args, init_ck, ema.module, step, r, time.perf_counter() - t0)
+
+
+def save(args: argparse.Namespace, init_ck: dict, student: torch.nn.Module, step: int, val_rmse: float,
+         elapsed: float) -> None:
+    """A checkpoint in the trainer's format, its config saying how this run differs from a normal one."""
+    cfg = dict(init_ck["config"])
+    cfg.update({"lr": args.lr, "batch_size": args.batch, "ema": args.ema, "seed": args.seed, "val_n": args.val_n,
+                "threads": args.threads, "lr_decay_start": 0, "lr_final": args.lr / 100, "lr_peak": None,
+                "work": str(args.save), "epochs": None, "patience": None})
+    ck = {**init_ck, "config": cfg, "model": student.state_dict(), "epoch": None,
+          "val": {"rmse_axis_px": val_rmse, "n": args.val_n},
+          "samples_seen": step * args.batch, "elapsed_s": elapsed,
+          "transfer": f"self-distilled (benchmarks/distill_probe.py, alpha {args.alpha}) from {args.init}: "
+                      "position target = the frozen start's 4-view mirror average"}
+    args.save.mkdir(parents=True, exist_ok=True)
+    tmp = args.save / "best.pt.tmp"
+    torch.save(ck, tmp)
+    tmp.replace(args.save / "best.pt")
 
 
 if __name__ == "__main__":
