@@ -13,7 +13,9 @@ synthetic-easy test patches (the runner's timing chunk) with
 * ``data-parallel``: one 1-thread session run concurrently by ``--threads`` workers on
   shares of the batch (the plugin's default now, ``data_parallel = True``);
 
-and ``corner-subpix`` (single-threaded OpenCV) as the yardstick. Configurations are
+and ``corner-subpix`` (its Python loop on one core) as the yardstick, also run on a
+``--threads`` thread pool over shares of the batch to show what a second core gives it
+(the per-patch Python holds the GIL). Configurations are
 interleaved round by round and the median of ``--repeats`` rounds is printed, so drift on
 a shared machine hits all of them alike; read the ratios, not the absolute rates.
 """
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -53,6 +56,15 @@ def main() -> None:
     yardstick = reg.build_detector("corner-subpix")
     yardstick.set_threads(args.threads)
     runs[("corner-subpix", "opencv")] = yardstick
+    pool = ThreadPoolExecutor(args.threads)
+    shares = np.array_split(images, args.threads)
+
+    class Pooled:  # corner-subpix over a thread pool, one share of the batch per thread
+        @staticmethod
+        def detect_batch(ims: np.ndarray) -> None:
+            list(pool.map(yardstick.detect_batch, shares))
+
+    runs[("corner-subpix", "pool")] = Pooled()
 
     rates: dict[tuple[str, str], list[float]] = {k: [] for k in runs}
     for _ in range(args.repeats):
@@ -64,7 +76,7 @@ def main() -> None:
     base = med[("corner-subpix", "opencv")]
 
     print(f"{len(images)} synthetic-easy test patches, --threads {args.threads}, median of {args.repeats} rounds")
-    print(f"corner-subpix: {base:,.0f}/s")
+    print(f"corner-subpix: {base:,.0f}/s; on a {args.threads}-thread pool: {med[('corner-subpix', 'pool')]:,.0f}/s")
     print(f"{'detector':<22} {'intra-op /s':>12} {'data-par. /s':>13} {'dp/intra':>9} {'dp x corner-subpix':>19}")
     for name in args.detectors.split(","):
         a, b = med[(name, "intra-op")], med[(name, "data-parallel")]
