@@ -10,6 +10,9 @@ default: the test split stays the benchmark's), using its top detection within 4
 - the mean error per axis (a global bias) and the RMSE with it removed;
 - the mean and RMS error per axis in 8 bins of the true centre's sub-pixel phase
   (x − round(x); 0 = on a pixel centre): pixel locking shows as a phase-dependent mean;
+- the RMSE in quartiles of the true centre's distance from the patch centre (markers near
+  the border are partly outside the patch) and the share of the squared error carried by
+  the worst 1 % and 5 % of samples (a heavy tail dominates an RMSE);
 - for patch models, the correlation of the x (y) error of the plain view with the error
   of the left-right (top-bottom) mirrored view mapped back: near 0 means the
   errors of mirror views are independent, so averaging views (TTA) cancels them.
@@ -69,6 +72,17 @@ def main() -> None:
             cells = [f"{(bins[k] + bins[k + 1]) / 2:+.2f}: {e[idx == k, ax].mean():+.3f}/{np.sqrt((e[idx == k, ax] ** 2).mean()):.3f}"
                      for k in range(8) if (idx == k).any()]
             print(f"  {label} by sub-pixel phase (mean/RMS px): " + "  ".join(cells))
+        centre = (np.array(images.shape[-2:][::-1]) - 1) / 2.0
+        off = np.hypot(*(t - centre).T)
+        edges = np.quantile(off, [0.25, 0.5, 0.75])
+        q = np.digitize(off, edges)
+        cells = [f"{lo:.1f}-{hi:.1f} px: {np.sqrt((e[q == k] ** 2).mean()):.4f}"
+                 for k, (lo, hi) in enumerate(zip([off.min(), *edges], [*edges, off.max()]))]
+        print("  rmse_axis by distance of the centre from the patch centre (quartiles): " + "  ".join(cells))
+        se = np.sort((e ** 2).sum(axis=1))[::-1]
+        share = np.cumsum(se) / se.sum()
+        print(f"  the worst 1 % / 5 % of samples carry {share[max(0, len(se) // 100 - 1)]:.0%} / "
+              f"{share[max(0, len(se) // 20 - 1)]:.0%} of the squared error")
         if getattr(det, "modes", None) == frozenset({"patch"}) and images.shape[-1] == images.shape[-2]:
             for ax, label, flip in ((0, "x", images[:, :, ::-1]), (1, "y", images[:, ::-1, :])):
                 mirrored_truth = truth.copy()
