@@ -220,13 +220,18 @@ class OnnxPatchDetector(LazySession, Detector):
         x *= np.float32(1.0 / 255.0)
         x = x.reshape(b, 1, h, w)
         out = self.predict(x)
-        xy = out[:, :2] * np.array([w, h], dtype=np.float64) - 0.5
         if self.constant_score or out.shape[1] < 3:
             score = np.ones(b)
         else:
             score = out[:, 2]
+        xy = self.refine(images, out[:, :2] * np.array([w, h], dtype=np.float64) - 0.5, score)
         return Detections.singles(xy, score)
 
+
+    def refine(self, images: np.ndarray, xy: np.ndarray, score: np.ndarray) -> np.ndarray:
+        """(B, 2) pixel positions from the network (and its (B,) scores) -> the positions
+        reported: as they are here; ``subpix_refine`` refines them with cornerSubPix."""
+        return xy
 
     def predict(self, x: np.ndarray) -> np.ndarray:
         """(B, 1, 24, 24) float32 -> (B, C): normalised x, y (pixel-edge units) and confidence.
@@ -336,4 +341,7 @@ def shipped_detectors(models_dir: Path | None = None) -> list[type[OnnxPatchDete
 
     tta = [tta_detector_class(n, models_dir) for n in TTA_MODELS if servable(n)]
     tta2 = [tta_detector_class(n, models_dir, views=2) for n in TTA2_MODELS if servable(n)]
-    return [*plain, *tta, *tta2]
+    from .subpix_refine import SUBPIX_MODELS, subpix_detector_class
+
+    subpix = [subpix_detector_class(n, models_dir) for n in SUBPIX_MODELS if servable(n)]
+    return [*plain, *tta, *tta2, *subpix]

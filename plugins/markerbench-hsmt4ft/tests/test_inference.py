@@ -116,7 +116,7 @@ def test_missing_model_is_an_absence(tmp_path):
     if "hsmt4ft" in SHIPPED:
         shutil.copy(MODELS_DIR / "hsmt4ft.onnx", tmp_path / "hsmt4ft-s2.onnx")
         names = [c.name for c in shipped_detectors(tmp_path)]
-        assert names == ["hsmt4ft-s2", "hsmt4ft-s2-tta"]  # the model and its test-time-augmented view
+        assert names == ["hsmt4ft-s2", "hsmt4ft-s2-tta", "hsmt4ft-s2-subpix"]  # the model, its TTA and hybrid views
         shutil.copy(MODELS_DIR / "hsmt4ft.onnx", tmp_path / "hsmt4ft.onnx")
         names = [c.name for c in shipped_detectors(tmp_path)]
         assert {"hsmt4ft", "hsmt4ft-tta", "hsmt4ft-tta2"} <= set(names)

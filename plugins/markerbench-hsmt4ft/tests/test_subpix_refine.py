@@ -1,0 +1,82 @@
+"""NAME-subpix: the CNN's point refined by cornerSubPix, all patches of a batch in one call."""
+
+import cv2
+import numpy as np
+import pytest
+
+import markerbench_hsmt4ft
+from markerbench.testing.checks import KNOWN_CENTRES, marker_images
+from markerbench_hsmt4ft.catalog import MODELS_DIR
+from markerbench_hsmt4ft.subpix_refine import SubpixRefinedDetector, refine_points
+
+SHIPPED = {c.name: c for c in markerbench_hsmt4ft.register_detectors()}
+CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)
+
+
+def _one_by_one(images, seeds, win):
+    return np.array([cv2.cornerSubPix(im, np.float32(s).reshape(1, 1, 2), (win, win), (-1, -1), CRITERIA).reshape(2)
+                     for im, s in zip(images, seeds)], dtype=np.float64)
+
+
+def test_the_mosaic_call_equals_refining_each_patch_alone():
+    """Margins wider than the window: no window sees a neighbour, borders behave as on a lone patch."""
+    centres = np.concatenate([KNOWN_CENTRES, [[4.2, 5.1], [19.6, 18.7], [3.3, 19.9]]])  # some near the border
+    images = marker_images(centres)
+    seeds = centres + np.random.default_rng(0).uniform(-0.4, 0.4, centres.shape)
+    for win in (3, 4, 5):
+        together = refine_points(images, seeds, win, max_shift=100.0)
+        alone = _one_by_one(images, seeds, win)
+        assert np.allclose(together, alone, atol=2e-3), np.abs(together - alone).max()
+
+
+def test_refinement_finds_the_centre_from_a_rough_seed():
+    images = marker_images()
+    seeds = KNOWN_CENTRES + np.random.default_rng(1).uniform(-0.6, 0.6, KNOWN_CENTRES.shape)
+    refined = refine_points(images, seeds)
+    assert np.abs(seeds - KNOWN_CENTRES).max() > 0.3
+    assert np.abs(refined - KNOWN_CENTRES).max() < 0.1
+
+
+def test_a_refinement_moving_too_far_or_off_the_patch_keeps_the_seed():
+    images = marker_images()[:2]
+    seeds = KNOWN_CENTRES[:2] + np.array([[2.0, 0.0], [0.0, 0.3]])
+    refined = refine_points(images, seeds, max_shift=1.0)
+    assert np.array_equal(refined[0], seeds[0])  # converged 2 px away: not trusted
+    assert np.abs(refined[1] - KNOWN_CENTRES[1]).max() < 0.1  # 0.3 px away: refined
+    # a seed off the patch stays put rather than being pulled into it
+    off = refine_points(images[:1], np.array([[30.0, 11.5]]), max_shift=100.0)
+    assert np.array_equal(off[0], [30.0, 11.5])
+    assert refine_points(np.zeros((0, 24, 24), np.uint8), np.zeros((0, 2))).shape == (0, 2)
+
+
+def test_only_patches_scored_as_markers_are_refined():
+    class Fake(SubpixRefinedDetector):
+        name = "fake-subpix"
+        model_path = MODELS_DIR / "absent.onnx"
+        manifest_name = "absent"
+
+        def run_raw(self, x):  # every patch: a point 0.4 px right of the first known centre
+            n = len(x)
+            score = np.where(np.arange(n) % 2 == 0, 0.9, 0.1)
+            return np.stack([np.full(n, (KNOWN_CENTRES[0, 0] + 0.4 + 0.5) / 24),
+                             np.full(n, (KNOWN_CENTRES[0, 1] + 0.5) / 24), score], axis=1)
+
+    det = Fake()
+    det.set_threads(1)
+    ims = np.repeat(marker_images()[:1], 4, axis=0)
+    out = det.detect_batch(ims)
+    assert all(abs(out[i].xy[0, 0] - KNOWN_CENTRES[0, 0]) < 0.05 for i in (0, 2))  # refined
+    assert all(abs(out[i].xy[0, 0] - (KNOWN_CENTRES[0, 0] + 0.4)) < 1e-6 for i in (1, 3))  # kept: score 0.1
+    assert [float(d.score[0]) for d in out] == pytest.approx([0.9, 0.1, 0.9, 0.1])  # the network's scores
+
+
+@pytest.mark.skipif("hsmt4ft-s2-subpix" not in SHIPPED, reason="models/hsmt4ft-s2.onnx not exported yet")
+def test_shipped_hybrid_beats_its_network_on_clean_markers():
+    images = marker_images()
+    plain, hybrid = SHIPPED["hsmt4ft-s2"](), SHIPPED["hsmt4ft-s2-subpix"]()
+    err = {}
+    for name, det in (("plain", plain), ("hybrid", hybrid)):
+        det.set_threads(1)
+        xy = np.array([d.xy[0] for d in det.detect_batch(images)])
+        err[name] = np.sqrt(((xy - KNOWN_CENTRES) ** 2).mean())
+    assert err["hybrid"] < 0.05 and err["hybrid"] < err["plain"] / 2, err
