@@ -68,6 +68,9 @@ FRAME_OPTIONS: dict[str, Option] = {
                              "and take its position", bool),
     "score": Option("cluster", "score: 'peak' (P of the peak window) or 'cluster' (mean P of its cluster times the "
                                "fraction of windows that agree)", str, choices=("peak", "cluster")),
+    "subpix_win": Option(0, "last stage, beyond the paper: refine each detection with cv2.cornerSubPix, this "
+                            "half-window in px (0 = off; 4: a 9x9 window). A refinement moving more than 3 px "
+                            "keeps the network's point", int, 0, 16),
 }
 
 
@@ -242,10 +245,22 @@ class OnnxFrameDetector(LazySession, Detector):
             x = images[k : k + per].astype(np.float32)  # a copy: the caller's images are never touched
             x *= np.float32(1.0 / 255.0)
             maps = self.run_map(x.reshape(len(x), 1, h, w))
-            for m, im in zip(maps, x):
+            for m, im, raw in zip(maps, x, images[k : k + per]):
                 d = self.decode(m)
-                result.append(self.repatch(im, d) if self.config["repatch"] and len(d) else d)
+                if self.config["repatch"] and len(d):
+                    d = self.repatch(im, d)
+                if self.config["subpix_win"] and len(d):
+                    d = self.subpix(raw, d)
+                result.append(d)
         return result
+
+    def subpix(self, image: np.ndarray, det: Detections) -> Detections:
+        """Positions refined by cornerSubPix from the network's (scores kept; duplicates merged)."""
+        from .subpix_refine import refine_in_frame
+
+        xy = refine_in_frame(image, det.xy, int(self.config["subpix_win"]))
+        keep = _greedy_dedup(xy, self.config["dedup_px"])
+        return Detections(xy[keep], det.score[keep])
 
     def repatch(self, image: np.ndarray, det: Detections) -> Detections:
         """Positions from the network on the 24x24 crop centred on each detection (scores kept)."""

@@ -91,6 +91,32 @@ def refine_points(images: np.ndarray, seeds: np.ndarray, win: int = DEFAULT_WIN,
     return out
 
 
+def refine_in_frame(image: np.ndarray, xy: np.ndarray, win: int = DEFAULT_WIN,
+                    max_shift: float = DEFAULT_MAX_SHIFT) -> np.ndarray:
+    """cornerSubPix on a whole (H, W) uint8 frame from (N, 2) points, in one call; a point whose
+    refinement moved more than ``max_shift`` px, left the frame or is not finite keeps its place."""
+    import cv2
+
+    image = np.ascontiguousarray(image, dtype=np.uint8)
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    h, w = image.shape
+    out = xy.copy()
+
+    def on_frame(p: np.ndarray) -> np.ndarray:
+        return (p[:, 0] >= 0) & (p[:, 0] <= w - 1) & (p[:, 1] >= 0) & (p[:, 1] <= h - 1)
+
+    todo = np.flatnonzero(on_frame(xy))
+    if len(todo) == 0:
+        return out
+    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, MAX_ITER, EPSILON)
+    pts = xy[todo].astype(np.float32).reshape(-1, 1, 2)
+    refined = cv2.cornerSubPix(image, pts, (int(win), int(win)), (-1, -1), criteria).reshape(-1, 2).astype(np.float64)
+    shift = np.hypot(*(refined - xy[todo]).T)
+    good = np.isfinite(shift) & (shift <= max_shift) & on_frame(refined)
+    out[todo[good]] = refined[good]
+    return out
+
+
 class SubpixRefinedDetector(OnnxPatchDetector):
     """A patch CNN's detection and score, its position refined by cv2.cornerSubPix."""
 

@@ -80,3 +80,32 @@ def test_shipped_hybrid_beats_its_network_on_clean_markers():
         xy = np.array([d.xy[0] for d in det.detect_batch(images)])
         err[name] = np.sqrt(((xy - KNOWN_CENTRES) ** 2).mean())
     assert err["hybrid"] < 0.05 and err["hybrid"] < err["plain"] / 2, err
+
+
+def test_refine_in_frame_moves_rough_points_onto_the_centres_and_guards_the_rest():
+    from markerbench.testing.checks import FRAME_CENTRES, frame_scene
+    from markerbench_hsmt4ft.subpix_refine import refine_in_frame
+
+    frame = frame_scene()
+    rough = FRAME_CENTRES + np.random.default_rng(2).uniform(-0.6, 0.6, FRAME_CENTRES.shape)
+    refined = refine_in_frame(frame, rough)
+    assert np.abs(refined - FRAME_CENTRES).max() < 0.1 < np.abs(rough - FRAME_CENTRES).max()
+    far = refine_in_frame(frame, FRAME_CENTRES[:1] + [2.5, 0.0], max_shift=1.0)
+    assert np.array_equal(far, FRAME_CENTRES[:1] + [2.5, 0.0])
+    outside = np.array([[-3.0, 10.0], [np.nan, 5.0]])
+    assert np.array_equal(refine_in_frame(frame, outside), outside, equal_nan=True)
+
+
+@pytest.mark.skipif("hsmt4ft-frame" not in SHIPPED, reason="models/hsmt4ft.onnx not exported yet")
+def test_frame_detector_subpix_stage_sharpens_the_kit_scene():
+    from markerbench.testing.checks import FRAME_CENTRES, frame_scene
+
+    frame = frame_scene()
+    err = {}
+    for win in (0, 4):
+        det = SHIPPED["hsmt4ft-frame"](subpix_win=win)
+        det.set_threads(1)
+        d = det.detect(frame)
+        nearest = np.array([d.xy[np.hypot(*(d.xy - c).T).argmin()] for c in FRAME_CENTRES])
+        err[win] = np.sqrt(((nearest - FRAME_CENTRES) ** 2).mean())
+    assert err[4] < 0.05 and err[4] < err[0], err
