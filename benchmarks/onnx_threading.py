@@ -13,6 +13,10 @@ synthetic-easy test patches (the runner's timing chunk) with
 * ``data-parallel``: one 1-thread session run concurrently by ``--threads`` workers on
   shares of the batch (the plugin's default now, ``data_parallel = True``);
 
+for the ``NAME-subpix`` hybrids also ``dp unfused``: the network over all workers, then the
+cornerSubPix refinement over all workers (two fan-outs per batch) instead of each worker
+taking its share through both (``fused``, the default);
+
 and ``corner-subpix`` (its Python loop on one core) as the yardstick, also run on a
 ``--threads`` thread pool over shares of the batch to show what a second core gives it
 (the per-patch Python holds the GIL). Configurations are
@@ -53,6 +57,12 @@ def main() -> None:
             det.set_threads(args.threads)
             det.detect_batch(images)  # warm-up: session, pool, first-run allocations
             runs[(name, mode)] = det
+        if hasattr(runs[(name, "data-parallel")], "fused"):
+            det = reg.build_detector(name)
+            det.fused = False
+            det.set_threads(args.threads)
+            det.detect_batch(images)
+            runs[(name, "dp unfused")] = det
     yardstick = reg.build_detector("corner-subpix")
     yardstick.set_threads(args.threads)
     runs[("corner-subpix", "opencv")] = yardstick
@@ -81,6 +91,9 @@ def main() -> None:
     for name in args.detectors.split(","):
         a, b = med[(name, "intra-op")], med[(name, "data-parallel")]
         print(f"{name:<22} {a:>12,.0f} {b:>13,.0f} {b / a:>9.2f} {b / base:>19.2f}")
+        if (name, "dp unfused") in med:
+            u = med[(name, "dp unfused")]
+            print(f"{'  ... unfused':<22} {'':>12} {u:>13,.0f} {'':>9} {u / base:>19.2f}   fused/unfused {b / u:.2f}")
 
 
 if __name__ == "__main__":

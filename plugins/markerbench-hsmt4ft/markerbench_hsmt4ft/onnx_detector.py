@@ -219,19 +219,17 @@ class OnnxPatchDetector(LazySession, Detector):
         x = images.astype(np.float32)  # a copy: the caller's images are never touched
         x *= np.float32(1.0 / 255.0)
         x = x.reshape(b, 1, h, w)
-        out = self.predict(x)
-        if self.constant_score or out.shape[1] < 3:
-            score = np.ones(b)
-        else:
-            score = out[:, 2]
-        xy = self.refine(images, out[:, :2] * np.array([w, h], dtype=np.float64) - 0.5, score)
-        return Detections.singles(xy, score)
+        return Detections.singles(*self.locate(images, x))
 
+    def locate(self, images: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(B, H, W) uint8 patches and their (B, 1, H, W) float32 input -> (B, 2) pixel
+        positions and (B,) scores; ``subpix_refine`` overrides it to refine the positions."""
+        return self.positions(self.predict(x), images.shape[2], images.shape[1])
 
-    def refine(self, images: np.ndarray, xy: np.ndarray, score: np.ndarray) -> np.ndarray:
-        """(B, 2) pixel positions from the network (and its (B,) scores) -> the positions
-        reported: as they are here; ``subpix_refine`` refines them with cornerSubPix."""
-        return xy
+    def positions(self, out: np.ndarray, w: int, h: int) -> tuple[np.ndarray, np.ndarray]:
+        """Network outputs (B, C) -> (B, 2) pixel-centre positions and (B,) scores."""
+        score = np.ones(len(out)) if self.constant_score or out.shape[1] < 3 else out[:, 2]
+        return out[:, :2] * np.array([w, h], dtype=np.float64) - 0.5, score
 
     def predict(self, x: np.ndarray) -> np.ndarray:
         """(B, 1, 24, 24) float32 -> (B, C): normalised x, y (pixel-edge units) and confidence.
@@ -243,6 +241,11 @@ class OnnxPatchDetector(LazySession, Detector):
         if self.workers > 1:
             bs = min(bs, max(1, -(-len(x) // self.workers)))
         return np.concatenate(self.map_runs(self.run_raw, [x[i : i + bs] for i in range(0, len(x), bs)]))
+
+    def predict_serial(self, x: np.ndarray) -> np.ndarray:
+        """:meth:`predict` for the plain network on the calling thread alone (inside a worker)."""
+        bs = max(1, int(self.batch_size))
+        return np.concatenate([self.run_raw(x[i : i + bs]) for i in range(0, len(x), bs)])
 
 
 class TtaPatchDetector(OnnxPatchDetector):

@@ -11,10 +11,12 @@ basin). So the position accuracy here is OpenCV's, not the network's: the report
 the plugin README say so, and ``corner-subpix -O corner-subpix.win_size=4`` is its
 classical counterpart.
 
-All patches of a batch are refined in ONE cornerSubPix call: they are stacked into a
-mosaic, each with an edge-replicated margin wider than the window, so no window sees a
-neighbour and the result equals refining each patch alone (a test checks). The shares of
-the batch run on the detector's data-parallel workers (OpenCV releases the GIL).
+All patches of a batch are refined in one cornerSubPix call (per 1,024): they are laid out
+in a mosaic, each with an edge-replicated margin wider than the window, so no window sees a
+neighbour and the result equals refining each patch alone (a test checks). Each of the
+detector's data-parallel workers takes a share of the batch through the network and then
+its refinement in one task (ONNX Runtime and OpenCV both release the GIL), so a batch
+fans out once.
 Only patches the network scores at least ``min_score`` are refined (the others would
 not count as detections at any sensible threshold, and on a patch without a marker the
 iteration runs all its steps). A refinement that moves farther than ``max_shift`` from
@@ -41,6 +43,8 @@ DEFAULT_WIN = 4
 DEFAULT_MAX_SHIFT = 3.0
 DEFAULT_MIN_SCORE = 0.5
 MAX_ITER = 30
+#: Patches per cornerSubPix call (a 32 x 32 grid of tiles keeps every coordinate < 1,500 px).
+MOSAIC_MAX = 1024
 EPSILON = 1e-3
 
 REFINE_OPTIONS: dict[str, Option] = {
@@ -75,19 +79,25 @@ def refine_points(images: np.ndarray, seeds: np.ndarray, win: int = DEFAULT_WIN,
         return (p[:, 0] >= -0.5) & (p[:, 0] <= w - 0.5) & (p[:, 1] >= -0.5) & (p[:, 1] <= h - 0.5)
 
     todo = np.flatnonzero(on_patch(seeds))  # a seed off its patch would refine on a neighbour's
-    if len(todo) == 0:
-        return out
-    gap = int(win) + 2  # window half-size + the gradient's pixel + one spare
-    tiles = np.pad(images[todo], ((0, 0), (gap, gap), (gap, gap)), mode="edge")
-    th = h + 2 * gap
-    mosaic = tiles.reshape(len(todo) * th, w + 2 * gap)
-    offset = np.stack([np.full(len(todo), float(gap)), np.arange(len(todo)) * th + float(gap)], axis=1)
-    pts = (seeds[todo] + offset).astype(np.float32).reshape(-1, 1, 2)
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, MAX_ITER, EPSILON)
-    refined = cv2.cornerSubPix(mosaic, pts, (int(win), int(win)), (-1, -1), criteria).reshape(-1, 2) - offset
-    shift = np.hypot(*(refined - seeds[todo]).T)
-    good = np.isfinite(shift) & (shift <= max_shift) & on_patch(refined)
-    out[todo[good]] = refined[good]
+    gap = int(win) + 2  # window half-size + the gradient's pixel + one spare
+    th, tw = h + 2 * gap, w + 2 * gap
+    for lo in range(0, len(todo), MOSAIC_MAX):
+        part = todo[lo : lo + MOSAIC_MAX]
+        # a near-square grid of tiles: cornerSubPix takes float32 points, whose resolution at
+        # a coordinate of 10,000 (one column of ~280 tiles) would already be 0.001 px
+        cols = int(np.ceil(np.sqrt(len(part))))
+        rows = -(-len(part) // cols)
+        tiles = np.zeros((rows * cols, th, tw), np.uint8)
+        tiles[: len(part)] = np.pad(images[part], ((0, 0), (gap, gap), (gap, gap)), mode="edge")
+        mosaic = tiles.reshape(rows, cols, th, tw).transpose(0, 2, 1, 3).reshape(rows * th, cols * tw)
+        k = np.arange(len(part))
+        offset = np.stack([(k % cols) * tw + float(gap), (k // cols) * th + float(gap)], axis=1)
+        pts = (seeds[part] + offset).astype(np.float32).reshape(-1, 1, 2)
+        refined = cv2.cornerSubPix(mosaic, pts, (int(win), int(win)), (-1, -1), criteria).reshape(-1, 2) - offset
+        shift = np.hypot(*(refined - seeds[part]).T)
+        good = np.isfinite(shift) & (shift <= max_shift) & on_patch(refined)
+        out[part[good]] = refined[good]
     return out
 
 
@@ -122,14 +132,42 @@ class SubpixRefinedDetector(OnnxPatchDetector):
 
     options: ClassVar[dict[str, Option]] = REFINE_OPTIONS
 
+    #: Run each worker's share of the batch through the network AND its refinement in one
+    #: task (False: the network over all workers, then the refinement over all workers, two
+    #: fan-outs per batch; ``benchmarks/onnx_threading.py`` compares the two).
+    fused: bool = True
+
+    def locate(self, images: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        b, h, w = images.shape
+        if not self.fused:
+            xy, score = self.positions(self.predict(x), w, h)
+            return self._refine_shares(images, xy, score), score
+        parts = max(1, min(self.workers, b // 64))  # a share per worker, not tiny ones
+        bounds = np.linspace(0, b, parts + 1).astype(int)
+        shares = [slice(lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:]) if hi > lo]
+
+        def one_share(s: slice) -> tuple[np.ndarray, np.ndarray]:
+            xy, score = self.positions(self.predict_serial(x[s]), w, h)
+            return self.refine(images[s], xy, score), score
+
+        done = self.map_runs(one_share, shares)  # type: ignore[arg-type]
+        return np.concatenate([d[0] for d in done]), np.concatenate([d[1] for d in done])
+
     def refine(self, images: np.ndarray, xy: np.ndarray, score: np.ndarray) -> np.ndarray:
-        win, max_shift = int(self.config["win_size"]), float(self.config["max_shift"])
+        """The network's (B, 2) positions -> refined where its score reaches ``min_score``."""
         todo = np.flatnonzero(score >= float(self.config["min_score"]))
-        parts = max(1, min(self.workers, len(todo) // 64))  # a share per worker, not tiny ones
-        shares = [s for s in np.array_split(todo, parts) if len(s)]
         out = xy.copy()
-        for share, refined in zip(shares, self.map_runs(lambda i: refine_points(images[i], xy[i], win, max_shift),
-                                                        shares)):
+        if len(todo):
+            out[todo] = refine_points(images[todo], xy[todo], int(self.config["win_size"]),
+                                      float(self.config["max_shift"]))
+        return out
+
+    def _refine_shares(self, images: np.ndarray, xy: np.ndarray, score: np.ndarray) -> np.ndarray:
+        """:meth:`refine` with the batch split over the workers (the unfused path)."""
+        parts = max(1, min(self.workers, len(xy) // 64))
+        shares = [s for s in np.array_split(np.arange(len(xy)), parts) if len(s)]
+        out = xy.copy()
+        for share, refined in zip(shares, self.map_runs(lambda i: self.refine(images[i], xy[i], score[i]), shares)):
             out[share] = refined
         return out
 

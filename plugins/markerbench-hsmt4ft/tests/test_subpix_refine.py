@@ -7,7 +7,7 @@ import pytest
 import markerbench_hsmt4ft
 from markerbench.testing.checks import KNOWN_CENTRES, marker_images
 from markerbench_hsmt4ft.catalog import MODELS_DIR
-from markerbench_hsmt4ft.subpix_refine import SubpixRefinedDetector, refine_points
+from markerbench_hsmt4ft.subpix_refine import EPSILON, MOSAIC_MAX, SubpixRefinedDetector, refine_points
 
 SHIPPED = {c.name: c for c in markerbench_hsmt4ft.register_detectors()}
 CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)
@@ -27,6 +27,17 @@ def test_the_mosaic_call_equals_refining_each_patch_alone():
         together = refine_points(images, seeds, win, max_shift=100.0)
         alone = _one_by_one(images, seeds, win)
         assert np.allclose(together, alone, atol=2e-3), np.abs(together - alone).max()
+
+
+def test_a_batch_larger_than_one_mosaic_keeps_every_point_precise():
+    """Float32 points: a long single column of tiles would quantise far ones to 0.001 px and worse."""
+    centres = np.tile(KNOWN_CENTRES, (MOSAIC_MAX * 3 // len(KNOWN_CENTRES) + 1, 1))[: MOSAIC_MAX * 3 + 5]
+    images = marker_images(KNOWN_CENTRES)
+    images = np.tile(images, (len(centres) // len(images) + 1, 1, 1))[: len(centres)]
+    seeds = centres + 0.3
+    together = refine_points(images, seeds, 4, max_shift=100.0)
+    alone = refine_points(images[: len(KNOWN_CENTRES)], seeds[: len(KNOWN_CENTRES)], 4, max_shift=100.0)
+    assert np.abs(together - np.tile(alone, (len(centres) // len(alone) + 1, 1))[: len(centres)]).max() < EPSILON
 
 
 def test_refinement_finds_the_centre_from_a_rough_seed():
@@ -68,6 +79,29 @@ def test_only_patches_scored_as_markers_are_refined():
     assert all(abs(out[i].xy[0, 0] - KNOWN_CENTRES[0, 0]) < 0.05 for i in (0, 2))  # refined
     assert all(abs(out[i].xy[0, 0] - (KNOWN_CENTRES[0, 0] + 0.4)) < 1e-6 for i in (1, 3))  # kept: score 0.1
     assert [float(d.score[0]) for d in out] == pytest.approx([0.9, 0.1, 0.9, 0.1])  # the network's scores
+
+
+@pytest.mark.skipif("hsmt4ft-s2-subpix" not in SHIPPED, reason="models/hsmt4ft-s2.onnx not exported yet")
+def test_fused_shares_give_what_one_thread_and_the_unfused_path_give():
+    """Each worker takes its share through network + refinement: the same points and scores,
+    in the same order, as one thread and as the two fan-outs (uneven shares included)."""
+    rng = np.random.default_rng(3)
+    centres = rng.uniform(7.0, 16.0, (301, 2))
+    images = marker_images(centres)
+    images[::7] = rng.integers(0, 256, images[::7].shape, dtype=np.uint8)  # some without a marker
+    got = {}
+    for label, threads, fused in (("one", 1, True), ("fused", 2, True), ("unfused", 2, False)):
+        det = SHIPPED["hsmt4ft-s2-subpix"]()
+        det.fused = fused
+        det.set_threads(threads)
+        out = det.detect_batch(images)
+        got[label] = (np.array([d.xy[0] for d in out]), np.array([d.score[0] for d in out]))
+    for label in ("fused", "unfused"):
+        # the grid places a patch elsewhere per share; float32 rounding of the placed seed can
+        # end the iteration one step apart, within its stopping tolerance (EPSILON = 1e-3 px)
+        assert np.allclose(got[label][0], got["one"][0], atol=EPSILON), label
+        assert np.allclose(got[label][1], got["one"][1], atol=1e-6), label
+    assert np.sqrt(((got["fused"][0] - centres)[1::7] ** 2).mean()) < 0.1  # and it did refine
 
 
 @pytest.mark.skipif("hsmt4ft-s2-subpix" not in SHIPPED, reason="models/hsmt4ft-s2.onnx not exported yet")
