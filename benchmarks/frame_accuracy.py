@@ -25,7 +25,9 @@ Per variant: recall within 4 px (every detection counts), AP (all-point, greedy
 score-ordered matching within 4 px, markerbench.frame_metrics), F1 at the best
 threshold, and over matched markers (every detection within 4 px, whatever its score)
 the RMSE (Euclidean), rmse_axis, p95 and max error. ``*`` marks the detector's default
-(cluster_px 2.5, iterations 3 throughout).
+decoding (cluster_px 2.5, iterations 3 throughout), before its last stage; the row
+``+subpix`` is that default with the cornerSubPix stage (``subpix_win``), i.e. what
+``detect`` returns.
 """
 
 from __future__ import annotations
@@ -59,10 +61,14 @@ def frames(kind: str, count: int, seed: int) -> list[tuple[np.ndarray, np.ndarra
     return [random_frame(rng, **SETS[kind]) for _ in range(count)]
 
 
-def score_variant(maps: list[np.ndarray], truths: list[np.ndarray], stride: int, **kw) -> dict[str, float]:
+def score_variant(maps: list[np.ndarray], truths: list[np.ndarray], stride: int, then=None, images=None,
+                  **kw) -> dict[str, float]:
+    """Scores of one decoding variant; ``then(image, detections)`` (with ``images``) is a last stage."""
     parts = []
-    for m, t in zip(maps, truths):
+    for k, (m, t) in enumerate(zip(maps, truths)):
         d = decode_map(m, stride, **kw)
+        if then is not None and len(d):
+            d = then(images[k], d)
         parts.append(match_frame(d.xy, d.score, None, t, None, 4.0))
     fm = FrameMatches.concat(parts)
     rec, prec, _ = pr_curve(fm)
@@ -128,6 +134,12 @@ def main() -> None:
                 mark = "*" if (refine, score) == default else " "
                 print(f"{name:22} {kind:13} {refine:8} {score:8} {r['recall']:6.3f} {r['ap']:6.3f} {r['f1']:6.3f} "
                       f"{r['rmse']:6.3f} {r['rmse_axis']:6.3f} {r['p95']:6.3f} {r['max']:6.3f} {r['dets']:7.1f} {mark}",
+                      flush=True)
+            if det.config["subpix_win"]:
+                r = score_variant(maps, truths, det.stride, then=det.subpix, images=[im for im, _ in fr],
+                                  refine=default[0], score=default[1])
+                print(f"{name:22} {kind:13} {'+subpix':8} {'':8} {r['recall']:6.3f} {r['ap']:6.3f} {r['f1']:6.3f} "
+                      f"{r['rmse']:6.3f} {r['rmse_axis']:6.3f} {r['p95']:6.3f} {r['max']:6.3f} {r['dets']:7.1f}",
                       flush=True)
 
 

@@ -10,7 +10,8 @@ and frame size, in one process with one thread count:
 
 * ``net``: frames/s of the one ONNX Runtime run over the frame (float32 (1,1,H,W));
   ``detect``: frames/s of ``detect(frame)`` (uint8 conversion + network + numpy NMS and
-  refinement) on a 320x240-photo-tiled frame with a few markers;
+  refinement, then the cornerSubPix stage, ``subpix_win`` 4) on a 320x240-photo-tiled
+  frame with a few markers; ``no subpix``: the same with ``subpix_win=0``;
 * ``tiles``: frames/s of the same 24x24 windows pushed through the patch model instead,
   i.e. the patch model evaluated on every window the frame model covers, at stride 1
   (every window; the paper's Fig. 7 grid for hsmt4ft) and at the frame model's own
@@ -146,11 +147,13 @@ def main() -> None:
     print(f"threads {args.threads}; repeats {args.repeats}; onnxruntime {onnxruntime.__version__}; "
           f"{platform.processor() or platform.machine()}, {os.cpu_count()} logical CPUs; load average "
           f"{', '.join(f'{v:.2f}' for v in os.getloadavg())}")
-    print(f"{'detector':21} {'frame':>9} {'s':>2} {'windows':>9} {'net fps':>8} {'detect':>8} {'tiles s=1':>9} "
+    print(f"{'detector':21} {'frame':>9} {'s':>2} {'windows':>9} {'net fps':>8} {'detect':>8} {'no subpix':>9} {'tiles s=1':>9} "
           f"{'tiles s':>8} {'x s=1':>7} {'x s':>6} {'eff GF/s':>8} {'net GF/s':>8} {'tile GF/s':>9}")
     for name in names:
         det = classes[name]()
         det.set_threads(args.threads)
+        plain = classes[name](subpix_win=0)
+        plain.set_threads(args.threads)
         s = det.stride
         sess, inp = det.session, det._input
         pfile, how = patch_model_file(det, args.mixed_work)
@@ -176,13 +179,14 @@ def main() -> None:
             x = (im.astype(np.float32) / np.float32(255.0))[None, None]
             t_net = median_time(lambda: sess.run(None, {inp: x}), args.repeats)
             t_det = median_time(lambda: det.detect(im), args.repeats)
+            t_plain = median_time(lambda: plain.detect(im), args.repeats)
             nw1, nws = n_windows(h, w, 1), n_windows(h, w, s)
             t_t1, t_ts = nw1 / win_rate, nws / win_rate
             macs, adds = graph_cost(det.model_path, h, w)
             eff = 2.0 * p_macs * nws / t_net / 1e9
             net = (2.0 * macs + adds) / t_net / 1e9
             tile_gf = 2.0 * p_macs * win_rate / 1e9
-            print(f"{name:21} {w:>4}x{h:<4} {s:>2} {nws:>9,} {1 / t_net:8.2f} {1 / t_det:8.2f} {1 / t_t1:9.4f} "
+            print(f"{name:21} {w:>4}x{h:<4} {s:>2} {nws:>9,} {1 / t_net:8.2f} {1 / t_det:8.2f} {1 / t_plain:9.2f} {1 / t_t1:9.4f} "
                   f"{1 / t_ts:8.4f} {t_t1 / t_net:7.0f} {t_ts / t_net:6.0f} {eff:8.0f} {net:8.1f} {tile_gf:9.1f}",
                   flush=True)
         print(f"{'':21} patch model: {win_rate:,.0f} windows/s at batch {bs} (crop + run), "

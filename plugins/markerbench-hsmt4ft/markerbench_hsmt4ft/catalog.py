@@ -114,13 +114,14 @@ class FrameSpec:
 FRAME_SPECS: dict[str, FrameSpec] = {s.name: s for s in (
     FrameSpec("hsmt4ft-frame", "hsmt4ft", "hsmt4ft", 1,
               "HSMT4FT run once over the whole frame (valid convs, dynamic H x W ONNX): every 24x24 window at "
-              "stride 1, peak NMS, confidence-weighted refinement"),
+              "stride 1, peak NMS, confidence-weighted refinement, cornerSubPix on each detection"),
     FrameSpec("hsmt4ft-s2-frame", "hsmt4ft-s2", "hsmt4ft-s2", 2,
               "faster HSMT4FT (stride-2 first conv) run once over the whole frame: 24x24 windows at stride 2, "
-              "peak NMS, confidence-weighted refinement"),
+              "peak NMS, confidence-weighted refinement, cornerSubPix on each detection"),
     FrameSpec("mixed-centroid-frame", "mixed-centroid-frame", "mixed-centroid", None,
               "Mixed Centroid as a whole-frame network (convs over the frame, pooled soft centroids per 24x24 "
-              "window, FC layers as 1x1 convs); peak NMS, confidence-weighted refinement", (("refine", "centred"),)),
+              "window, FC layers as 1x1 convs); peak NMS, confidence-weighted refinement, cornerSubPix on each "
+              "detection", (("refine", "centred"),)),
 )}
 
 

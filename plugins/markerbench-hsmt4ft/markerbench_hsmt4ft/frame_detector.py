@@ -68,8 +68,9 @@ FRAME_OPTIONS: dict[str, Option] = {
                              "and take its position", bool),
     "score": Option("cluster", "score: 'peak' (P of the peak window) or 'cluster' (mean P of its cluster times the "
                                "fraction of windows that agree)", str, choices=("peak", "cluster")),
-    "subpix_win": Option(0, "last stage, beyond the paper: refine each detection with cv2.cornerSubPix, this "
-                            "half-window in px (0 = off; 4: a 9x9 window). A refinement moving more than 3 px "
+    "subpix_win": Option(4, "last stage, beyond the paper: refine each detection with cv2.cornerSubPix, this "
+                            "half-window in px (4: a 9x9 window, the patch hybrid's, chosen on synthetic-easy's "
+                            "tune split; 0 = off, the network's own position). A refinement moving more than 3 px "
                             "keeps the network's point", int, 0, 16),
 }
 

@@ -25,11 +25,15 @@ REPO_ROOT = PLUGIN_ROOT.parent.parent
 _FRAME_MANIFEST = MODELS_DIR / "mixed-centroid-frame.json"
 CHECKPOINT = (REPO_ROOT / json.loads(_FRAME_MANIFEST.read_text())["checkpoint"]["path"] if _FRAME_MANIFEST.exists()
               else PLUGIN_ROOT / "checkpoints" / "mixed-centroid" / "best.pt")
-#: Every marker of the test frames must be found this close. mixed-centroid-frame runs a
+#: Every marker of the test frames must be found this close by the detector as served, whose
+#: last stage refines each detection with cornerSubPix (``subpix_win`` 4; worst 0.068 px for
+#: each detector on these frames).
+TOLERANCE_PX = {"hsmt4ft-frame": 0.15, "hsmt4ft-s2-frame": 0.15, "mixed-centroid-frame": 0.15}
+#: ... and by the network's own decoding (``subpix_win=0``). mixed-centroid-frame runs a
 #: patch-trained network whose 'same' padding inside each 24x24 patch becomes real
 #: neighbouring pixels on a frame; that costs it accuracy (see the README), hence its
 #: looser bound until it is trained for whole-frame use.
-TOLERANCE_PX = {"hsmt4ft-frame": 0.5, "hsmt4ft-s2-frame": 0.5, "mixed-centroid-frame": 2.5}
+NET_TOLERANCE_PX = {"hsmt4ft-frame": 0.5, "hsmt4ft-s2-frame": 0.5, "mixed-centroid-frame": 2.5}
 
 
 @pytest.fixture(scope="module")
@@ -86,11 +90,22 @@ def test_every_marker_found_no_duplicates(det, frames):
     assert not low, "; ".join(low)
 
 
+def test_network_decoding_alone_finds_every_marker(det, frames):
+    """Without the cornerSubPix stage the network's own positions still find every marker."""
+    own = type(det)(subpix_win=0)
+    own.set_threads(1)
+    for image, truth in frames:
+        out = own.detect(image)
+        for p in truth:
+            err = np.hypot(*(out.xy - p).T).min()
+            assert err <= NET_TOLERANCE_PX[det.name], f"{det.name}: marker at {p.round(3)} {err:.3f} px away"
+
+
 @pytest.mark.xfail(reason="mixed-centroid-frame: patch-trained zero padding vs real neighbours (README)", strict=False)
-def test_mixed_centroid_frame_within_half_a_pixel(frames):
+def test_mixed_centroid_frame_network_within_half_a_pixel(frames):
     if "mixed-centroid-frame" not in FRAME:
         pytest.skip("models/mixed-centroid-frame.onnx not exported")
-    d = FRAME["mixed-centroid-frame"]()
+    d = FRAME["mixed-centroid-frame"](subpix_win=0)  # the network's own positions
     for image, truth in frames:
         out = d.detect(image)
         assert all(np.hypot(*(out.xy - p).T).min() <= 0.5 for p in truth)
