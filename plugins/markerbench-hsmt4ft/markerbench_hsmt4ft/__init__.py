@@ -25,6 +25,14 @@ def register_detectors() -> list[type]:
 
 
 @hookimpl
+def register_datasets() -> list[type]:
+    """synthetic-easy-anybg (a training stream with the background over the whole grey range)."""
+    from .datasets import plugin_datasets
+
+    return plugin_datasets()
+
+
+@hookimpl
 def register_commands(subparsers: Any) -> None:
     from .commands import add_commands
 
