@@ -17,6 +17,7 @@ from ..dataset import Chunk, block_rng
 from . import bayer, hard
 from . import distributions as dist
 from .datasets import BLOCK_SIZE, CONSTANT_FRACTION, KIND_CONSTANT, KIND_PHOTO, NOISE_MAX, _SyntheticPatches, _take
+from .geometry import MarkerParams
 from .negatives import crop_photos
 
 _F32 = np.float32
@@ -145,6 +146,11 @@ class SyntheticBayer(_SyntheticPatches):
         **_lists(dist.EASY), "red_rate_normal": list(bayer.RED_RATE_NORMAL),
         "blue_rate_normal": list(bayer.BLUE_RATE_NORMAL)}
 
+    @staticmethod
+    def sample_markers(rng: np.random.Generator, n: int) -> tuple[MarkerParams, dict[str, np.ndarray]]:
+        """The markers' geometry and grey levels (a hook, so a variant can redraw e.g. the background)."""
+        return dist.sample_easy(rng, n)
+
     def _block(self, split: str, k: int, count: int) -> Chunk:
         """The first ``count`` samples of block ``k``; the draws do not depend on ``count``."""
         rng = block_rng(self.seed, split, k)
@@ -153,7 +159,7 @@ class SyntheticBayer(_SyntheticPatches):
         # Fixed draw order: kinds, markers, region colours (dark, bright, background),
         # crops, constants, negative tints, noise amplitudes, noise.
         constant = rng.random(half) < CONSTANT_FRACTION
-        params, mmeta = dist.sample_easy(rng, half)
+        params, mmeta = self.sample_markers(rng, half)
         colours = {key: bayer.gen_color(rng, mmeta[key]) for key in ("dark", "bright", "background")}
         crops, photo = crop_photos(rng, half, self.shape)
         level = rng.uniform(0, 255, half)

@@ -26,7 +26,7 @@ def register_detectors() -> list[type]:
 
 @hookimpl
 def register_datasets() -> list[type]:
-    """synthetic-easy-anybg (a training stream with the background over the whole grey range)."""
+    """synthetic-easy-anybg and synthetic-bayer-anybg (the background over the whole grey range)."""
     from .datasets import plugin_datasets
 
     return plugin_datasets()

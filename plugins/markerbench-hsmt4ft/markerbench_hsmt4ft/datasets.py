@@ -1,4 +1,4 @@
-"""``synthetic-easy-anybg``: synthetic-easy's markers with the background anywhere in 0..255.
+"""``synthetic-easy-anybg`` and ``synthetic-bayer-anybg``: the background anywhere in 0..255.
 
 synthetic-easy (the authors' easy generator) draws the background as dark + U(0, 60), so
 it is always close to the dark quadrants. A net trained on it alone may lean on that: the
@@ -8,7 +8,9 @@ while at background 90 the same markers give (-0.01, -0.09). This stream keeps e
 draw of synthetic-easy (position, semi-axes, rotations, dark, bright, negatives, noise) and
 redraws the background uniformly over 0..255, so a training run can ``--mix`` it in. It is
 a registered patch dataset like any other (versioned, seeded), so a detector can be
-measured on it too.
+measured on it too. ``synthetic-bayer-anybg`` does the same to synthetic-bayer (the raw RGGB
+mosaics Mixed Centroid Bayer trains on), whose markers share easy's grey-level draws and so
+its bias.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import numpy as np
 
 from markerbench.synthetic import distributions as dist
 from markerbench.synthetic.datasets import SyntheticEasy
+from markerbench.synthetic.hard_datasets import SyntheticBayer
 from markerbench.synthetic.geometry import MarkerParams
 
 #: The background's range, grey levels (the rest of the distribution is synthetic-easy's).
@@ -42,16 +45,35 @@ class SyntheticEasyAnyBackground(SyntheticEasy):
 
     @staticmethod
     def sample_markers(rng: np.random.Generator, n: int) -> tuple[MarkerParams, dict[str, np.ndarray]]:
-        params, meta = dist.sample_easy(rng, n)  # easy's draws first, so they stay in order
-        background = rng.uniform(*BACKGROUND_RANGE, n)
-        return replace(params, background=background), {**meta, "background": background}
+        return sample_any_background(rng, n)
+
+
+class SyntheticBayerAnyBackground(SyntheticBayer):
+    """synthetic-bayer (raw RGGB mosaics of tinted easy markers) with the grey background over 0..255."""
+
+    name: ClassVar[str] = "synthetic-bayer-anybg"
+    description: ClassVar[str] = ("24x24 raw RGGB Bayer mosaics of tinted easy Secchi disks with the background "
+                                  "anywhere in 0..255 before tinting; half negatives")
+    distribution: ClassVar[dict[str, Any]] = {
+        **SyntheticBayer.distribution, "background_minus_dark": None, "background": list(BACKGROUND_RANGE)}
+
+    @staticmethod
+    def sample_markers(rng: np.random.Generator, n: int) -> tuple[MarkerParams, dict[str, np.ndarray]]:
+        return sample_any_background(rng, n)
+
+
+def sample_any_background(rng: np.random.Generator, n: int) -> tuple[MarkerParams, dict[str, np.ndarray]]:
+    """synthetic-easy's marker draws, then the background redrawn uniformly over BACKGROUND_RANGE."""
+    params, meta = dist.sample_easy(rng, n)  # easy's draws first, so they stay in order
+    background = rng.uniform(*BACKGROUND_RANGE, n)
+    return replace(params, background=background), {**meta, "background": background}
 
 
 def plugin_datasets() -> list[type]:
-    return [SyntheticEasyAnyBackground]
+    return [SyntheticEasyAnyBackground, SyntheticBayerAnyBackground]
 
 
-def manifest_path(cls: type[SyntheticEasy]) -> Path:
+def manifest_path(cls: type) -> Path:
     return MANIFEST_DIR / f"{cls.name}-v{cls.version}.json"
 
 

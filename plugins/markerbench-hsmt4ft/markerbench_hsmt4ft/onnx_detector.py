@@ -283,11 +283,12 @@ TTA_MODELS = ("hsmt4ft", "hsmt4ft-wider", "hsmt4ft-s2", "mixed-centroid", "hsmt4
 TTA2_MODELS = ("hsmt4ft",)
 #: Models served only through their mirror average, because their single pass fails the
 #: contract's coordinate check (`markerbench check-plugin`) and the average passes:
-#: mixed-centroid (mean offset (-0.05, -0.26) px on the 8 supersampled markers, a bias the
-#: four views cancel; their background, 125 on dark 40, lies outside synthetic-easy's
-#: dark + 0..60: at background 90 the same markers give (-0.01, -0.09)) and hsmt4ft-medium
-#: (one clean marker 1.20 px off against 1.0; the average's worst is 0.57 px).
-TTA_ONLY = ("mixed-centroid", "hsmt4ft-medium")
+#: hsmt4ft-medium (one clean marker 1.20 px off against 1.0; the average's worst is 0.57 px).
+#: mixed-centroid was here until its weights were fine-tuned on half synthetic-easy-anybg
+#: (checkpoints/mixed-centroid-anybg2): trained on synthetic-easy alone its single pass was
+#: (-0.05, -0.26) px off on the contract's 8 markers, whose background (125 on dark 40) lies
+#: outside easy's dark + 0..60; now (+0.02, -0.19), within the 0.25 px check.
+TTA_ONLY = ("hsmt4ft-medium",)
 
 
 def tta_detector_class(base: str, models_dir: Path | None = None, views: int = 4) -> type[TtaPatchDetector]:

@@ -1,8 +1,9 @@
-"""synthetic-easy-anybg: synthetic-easy's markers, the background over the whole grey range."""
+"""synthetic-easy-anybg and synthetic-bayer-anybg: their base's markers, the background over the whole grey range."""
 
 import json
 
 import numpy as np
+import pytest
 
 import markerbench
 
@@ -44,12 +45,26 @@ def test_the_same_samples_every_read():
     assert np.array_equal(a.images, b.images)
 
 
-def test_bytes_match_the_committed_manifest():
-    from markerbench.synthetic.datasets import BLOCK_SIZE, checksums
-    from markerbench_hsmt4ft.datasets import SyntheticEasyAnyBackground as cls, manifest_path
+def test_bayer_variant_keeps_bayers_markers_and_mosaic_and_redraws_the_background():
+    ds = markerbench.get_dataset("synthetic-bayer-anybg")
+    assert ds.raw_input and ds.version == "1" and ds.manifest()["distribution"]["background"] == [0.0, 255.0]
+    any_bg, bayer = _chunk("synthetic-bayer-anybg"), _chunk("synthetic-bayer")
+    for key in ("x", "y", "sx", "sy", "r1_deg", "r2_deg", "dark", "bright"):
+        assert np.array_equal(any_bg.meta[key][::2], bayer.meta[key][::2]), key
+    over = (any_bg.meta["background"] - any_bg.meta["dark"])[::2]
+    assert (over > 60).mean() > 0.3 and (over < 0).mean() > 0.1
+    # the background is tinted like the rest: its green channel is the drawn grey level (gen_color)
+    assert np.array_equal(any_bg.meta["background_green"][::2], np.rint(any_bg.meta["background"][::2]))
 
+
+@pytest.mark.parametrize("cls_name", ["SyntheticEasyAnyBackground", "SyntheticBayerAnyBackground"])
+def test_bytes_match_the_committed_manifest(cls_name):
+    from markerbench.synthetic.datasets import BLOCK_SIZE, checksums
+    from markerbench_hsmt4ft import datasets
+
+    cls = getattr(datasets, cls_name)
     regen = "regenerate with: python -m markerbench_hsmt4ft.datasets (and bump the version if bytes changed)"
-    stored = json.loads(manifest_path(cls).read_text())
+    stored = json.loads(datasets.manifest_path(cls).read_text())
     assert stored == json.loads(json.dumps(cls().manifest())), regen
     for split in ("train", "tune", "test"):
         got = checksums(cls().iter_chunks(split, BLOCK_SIZE), cls.default_seed)

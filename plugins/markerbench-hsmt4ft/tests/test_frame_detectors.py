@@ -58,12 +58,6 @@ def test_registered_with_frame_mode():
     assert names["mixed-centroid-frame"].stride == json.loads((MODELS_DIR / "mixed-centroid-frame.json").read_text())["stride"]
 
 
-#: Known weak confidences: mixed-centroid-frame's weights were trained on zero-padded patches,
-#: and in a frame its confidence on some markers falls below 0.5 (0.44 after the session-2
-#: retraining); positions are still checked. Shown as xfail until it is trained on frames.
-WEAK_SCORES = {"mixed-centroid-frame"}
-
-
 def test_every_marker_found_no_duplicates(det, frames):
     tol = TOLERANCE_PX[det.name]
     worst = 0.0
@@ -85,8 +79,6 @@ def test_every_marker_found_no_duplicates(det, frames):
             pair[np.diag_indices(len(out))] = np.inf
             assert pair.min() >= 4.0, f"{det.name}: two detections {pair.min():.2f} px apart"
     print(f"{det.name}: max error {worst:.3f} px over {sum(len(t) for _, t in frames)} markers")
-    if low and det.name in WEAK_SCORES:
-        pytest.xfail("; ".join(low))
     assert not low, "; ".join(low)
 
 
@@ -101,8 +93,12 @@ def test_network_decoding_alone_finds_every_marker(det, frames):
             assert err <= NET_TOLERANCE_PX[det.name], f"{det.name}: marker at {p.round(3)} {err:.3f} px away"
 
 
-@pytest.mark.xfail(reason="mixed-centroid-frame: patch-trained zero padding vs real neighbours (README)", strict=False)
 def test_mixed_centroid_frame_network_within_half_a_pixel(frames):
+    """Its own decoding, despite patch-trained zero padding meeting real neighbours in a frame.
+
+    This was an xfail (and the test above xfailed on confidences down to 0.44) until the
+    weights were fine-tuned on half synthetic-easy-anybg (checkpoints/mixed-centroid-anybg2).
+    """
     if "mixed-centroid-frame" not in FRAME:
         pytest.skip("models/mixed-centroid-frame.onnx not exported")
     d = FRAME["mixed-centroid-frame"](subpix_win=0)  # the network's own positions
