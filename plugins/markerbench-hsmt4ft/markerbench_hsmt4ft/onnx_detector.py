@@ -279,7 +279,7 @@ class TtaPatchDetector(OnnxPatchDetector):
 #: (4,000 synthetic-easy test positives: 0.045 px, hsmt4ft-tta 0.047 in the same run).
 TTA_MODELS = ("hsmt4ft", "hsmt4ft-wider", "hsmt4ft-s2", "mixed-centroid", "hsmt4ft-medium")
 #: ... and as ``NAME-tta2``: the patch and its left-right mirror, half the cost of 4 views
-#: (hsmt4ft, 4,000 synthetic-easy test samples, reference report: 1 view 0.0837 px, 2 views 0.0609, 4 views 0.0465).
+#: (hsmt4ft, 4,000 synthetic-easy test samples, reference report: 1 view 0.0827 px, 2 views 0.0602, 4 views 0.0461).
 TTA2_MODELS = ("hsmt4ft",)
 #: Models served only through their mirror average, because their single pass fails the
 #: contract's coordinate check (`markerbench check-plugin`) and the average passes:
