@@ -35,8 +35,14 @@ _ONE_THREAD = {k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_
                                 "BLIS_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")}
 
 
+#: Best of this many products (~1 s). On this shared machine other tenants' bursts last up to
+#: about half a second: six measurements each read 85-145 GFLOP/s at best of 5 or 20, and
+#: 143-149 at best of 50, so a short measurement could put a network above "100 % of peak".
+REPEATS = 50
+
+
 @functools.lru_cache(maxsize=None)
-def gflops_per_thread(n: int = 1024, repeats: int = 5) -> float | None:
+def gflops_per_thread(n: int = 1024, repeats: int = REPEATS) -> float | None:
     """Single-thread float32 matmul GFLOP/s (best of ``repeats``); None if it cannot be measured."""
     env = {**os.environ, **_ONE_THREAD}
     try:
