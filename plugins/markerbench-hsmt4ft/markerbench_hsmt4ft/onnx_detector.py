@@ -48,11 +48,10 @@ def make_session(path: str | Path, threads: int | None = None) -> Any:
 def choose_batch_size(run: Callable[[np.ndarray], Any], candidates: Sequence[int] = BATCH_CANDIDATES,
                       total: int = 8192, repeats: int = 3, shape: tuple[int, int] = (PATCH, PATCH),
                       seed: int = 0) -> tuple[int, dict[int, float]]:
-    """Measure images/s of ``run(float32 (B,1,H,W))`` per batch size; return the pick and the table.
+    """Measure images/s of ``run(float32 (B,1,H,W))`` per batch size; return the best and the table.
 
     Each candidate pushes ``total`` images through ``run`` in batches of that size,
-    after one warm-up batch; the median of ``repeats`` counts. The pick is
-    :func:`pick_batch_size` of the table.
+    after one warm-up batch; the median of ``repeats`` counts.
     """
     rng = np.random.default_rng(seed)
     x = rng.random((max(candidates), 1, *shape), dtype=np.float32)
@@ -68,25 +67,8 @@ def choose_batch_size(run: Callable[[np.ndarray], Any], candidates: Sequence[int
                 run(xb)
             times.append(time.perf_counter() - t0)
         rates[bs] = calls * bs / float(np.median(times))
-    return pick_batch_size(rates), rates
-
-
-#: Batch sizes whose measured session rate is within this fraction of the best count as tied.
-BATCH_TIE = 0.03
-
-
-def pick_batch_size(rates: dict[int, float], tie: float = BATCH_TIE) -> int:
-    """The largest batch size within ``tie`` of the best measured rate.
-
-    The measurement times the bare session; a detector's call adds per-call work it does not
-    see (the Detections, the worker fan-out, the hybrid's cornerSubPix mosaic), which favours
-    larger batches. hsmt4ft-s2's session rates were flat within 3 % from 32 to 1024, and the
-    noise had picked 64; through the runner's batched calls (1,024 test images, 1 thread,
-    11 interleaved rounds) s2 read 3.42x corner-subpix at 64 and 3.80x at 1024, the
-    s2-subpix hybrid 2.46x and 3.22x.
-    """
-    best = max(rates.values())
-    return max(bs for bs, r in rates.items() if r >= (1.0 - tie) * best)
+    best = max(rates, key=rates.get)
+    return best, rates
 
 
 def read_manifest(name: str, models_dir: Path | None = None) -> dict[str, Any]:

@@ -197,17 +197,6 @@ def test_choose_batch_size_picks_the_fastest():
     assert best == 64 and set(rates) == {8, 64}
 
 
-def test_pick_batch_size_prefers_the_largest_of_near_ties():
-    from markerbench_hsmt4ft.onnx_detector import pick_batch_size
-
-    # hsmt4ft-s2's recorded session rates: flat within 3 %, noise had made 64 the fastest
-    flat = {32: 98118, 64: 100098, 128: 97838, 256: 96984, 512: 97765, 1024: 99044}
-    assert pick_batch_size(flat) == 1024
-    # a real optimum is kept: hsmt4ft's rates, where 1024 is 3.3 % below 512
-    assert pick_batch_size({32: 14816, 64: 15739, 128: 15230, 256: 13891, 512: 18724, 1024: 18107}) == 512
-    assert pick_batch_size({8: 1.0, 64: 2.0}) == 64
-
-
 @pytest.mark.parametrize("name", sorted(SHIPPED))
 def test_every_shipped_model_has_a_manifest(name):
     """Each detector's model file has a manifest (a whole-frame detector may serve a patch model's file)."""
