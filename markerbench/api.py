@@ -5,6 +5,7 @@ from __future__ import annotations
 import datetime as _dt
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -23,6 +24,7 @@ from .tuning import with_tuned
 from .variants import row_key
 from .frame_runner import evaluate_frames
 from .runner import TIMING_WHERE, RunSettings, concat, evaluate, positives_only
+from .throughput import DEFAULT_ROUNDS, TIMING_MODES, choose_baseline, time_rows
 
 DEFAULT_DATASET = "synthetic-easy"
 DEFAULT_N = 32000
@@ -30,6 +32,7 @@ DEFAULT_TUNE_N = 4000
 # Frame datasets: whole images with many markers each, so far fewer samples.
 DEFAULT_FRAME_N = 200
 DEFAULT_FRAME_TUNE_N = 50
+DEFAULT_REPEATS = 5  # sequential timing (and frame datasets): repeats after one warm-up
 
 
 def _dataset_defaults(cls: type[Detector], defaults: Mapping[str, Mapping[str, Any]] | None) -> dict[str, Any]:
@@ -118,12 +121,24 @@ def protocol_notes(settings: RunSettings, dataset_name: str, mode: str = "patch"
         "coordinate_convention": "(x, y) px, x right, y down, origin at the centre of the top-left pixel",
         "negatives": ("half of each split: random crops of real photos without markers plus constant images "
                       f"({dataset_name} manifest in datasets/)"),
-        "timing": (f"separate pass after accuracy: {settings.timing_n} test images, 1 warm-up, median of "
-                   f"{settings.repeats} repeats; fps_single calls detect() one image at a time, fps_batch "
-                   "detect_batch() in batches; threads as recorded"),
+        "timing": _patch_timing_note(settings),
         "oracle": ("rows flagged oracle are seeded with the rounded true position (the paper's cornerSubPix "
                    "protocol; negatives seeded at the patch centre) and are not fair detectors"),
     }
+
+
+def _patch_timing_note(settings: RunSettings) -> str:
+    calls = ("fps_single calls detect() one image at a time, fps_batch detect_batch() in batches; threads as "
+             "recorded")
+    if not settings.fps:
+        return "no timing pass (--no-fps)"
+    if settings.timing == "sequential":
+        return (f"separate pass after accuracy, one detector after another: {settings.timing_n} test images, "
+                f"1 warm-up, median of {settings.repeats} repeats; {calls}")
+    return (f"separate pass after every accuracy pass, interleaved: {settings.repeats} rounds, each timing every "
+            f"detector once back to back on the same {settings.timing_n} test images after one warm-up; "
+            f"fps_single/fps_batch are medians over rounds, fps_single_ratio/fps_batch_ratio the median over rounds "
+            f"of the ratio to {settings.baseline} timed in the same round; {calls}")
 
 
 def _progress_factory(enabled: bool | None):
@@ -144,11 +159,12 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         n: int | None = None, tune_n: int | None = None, seed: int | None = None, out: str | Path | None = None,
         threads: int | None = None, fps: bool = True, radius: float = DEFAULT_RADIUS_PX,
         options: Mapping[str, Mapping[str, Any]] | None = None, progress: bool | None = None,
-        timing_n: int = 512, repeats: int = 5, chunk_size: int = 1000, registry: Registry | None = None,
+        timing_n: int = 512, repeats: int | None = None, chunk_size: int = 1000, registry: Registry | None = None,
         command: str | None = None, executor: Any = None, address: str | None = None,
         options_file: str | Path | Mapping[str, Any] | None = None, tuned_only: bool = False,
         bootstrap: int = 1000, bootstrap_seed: int = 0,
-        dataset_options: Mapping[str, Any] | None = None) -> Results:
+        dataset_options: Mapping[str, Any] | None = None, timing: str = "interleaved",
+        baseline: str | None = None) -> Results:
     """Run detectors on a dataset split and return the results (written to ``out`` if given).
 
     Args:
@@ -170,11 +186,18 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
             needs ``out``), seeded by ``bootstrap_seed``.
         dataset_options: keyword options of the dataset, e.g. ``{"strict": True}`` or
             ``{"tune_on_test": True, "origin": "corner"}`` for ``folder:PATH``.
+        timing: patch datasets: "interleaved" (default; every detector timed once per round,
+            back to back, and ``fps_*_ratio`` the median over rounds of its ratio to
+            ``baseline`` in the same round: throughput.py) or "sequential" (one detector
+            after another). Frame datasets are timed sequentially.
+        baseline: the detector those ratios are taken against (default: corner-subpix when
+            it runs, else the first detector).
+        repeats: interleaved rounds (default 11) or sequential repeats (default 5).
     """
     registry = registry or get_registry()
     for name, value in (("n", n), ("tune_n", tune_n), ("timing_n", timing_n), ("repeats", repeats),
                         ("chunk_size", chunk_size)):
-        if value is None and name in ("n", "tune_n"):
+        if value is None and name in ("n", "tune_n", "repeats"):
             continue
         if not isinstance(value, (int, np.integer)) or value < 1:
             raise UsageError(f"{name} must be a positive integer, got {value!r}")
@@ -182,6 +205,8 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         raise UsageError(f"threads must be >= 1, got {threads}")
     if not (radius > 0 and math.isfinite(radius)):
         raise UsageError(f"radius must be a positive number of pixels, got {radius}")
+    if timing not in TIMING_MODES:
+        raise UsageError(f"timing must be one of {', '.join(TIMING_MODES)}, got {timing!r}")
     ds = registry.build_dataset(dataset, seed=seed, **dict(dataset_options or {}))
     ds.check_split(split)
     if split == "tune":
@@ -191,6 +216,13 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
     dets = resolve_detectors(detectors, registry, ds.mode, options, raw_input=bool(ds.raw_input),
                              image_shape=ds.image_shape, defaults=dataset_defaults)
     dets, tuned_info = with_tuned(dets, options_file, registry, ds, tuned_only)
+    if ds.mode == "frame":
+        timing = "sequential"  # frame detectors: timed one after another (frame_runner.py)
+        baseline = None
+    else:
+        baseline = choose_baseline(dets, baseline) if timing == "interleaved" else None
+    if repeats is None:
+        repeats = DEFAULT_ROUNDS if timing == "interleaved" else DEFAULT_REPEATS
     out_path = Path(out) if out is not None else None
     if out_path is not None:
         ensure_writable(out_path)
@@ -202,7 +234,11 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
     # every row records the thread count it was measured with.
     settings = RunSettings(split=split, n=int(n), tune_n=int(tune_n), radius=float(radius), fps=fps,
                            timing_n=int(timing_n), repeats=int(repeats), chunk_size=int(chunk_size),
-                           threads=int(threads) if threads is not None else cv2.getNumThreads())
+                           threads=int(threads) if threads is not None else cv2.getNumThreads(),
+                           timing=timing, baseline=baseline)
+    # Patch rows are timed together once every accuracy pass is done (throughput.time_rows);
+    # frame rows keep their pass inside evaluate_frames.
+    accuracy = replace(settings, fps=settings.fps and ds.mode == "frame")
     pred_dir = out_path / "predictions" if out_path is not None else None
     make_bar = _progress_factory(progress)
     from .executors import make_executor, run_sharded
@@ -213,17 +249,19 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
             rows, errors = [], {}
             for det in dets:
                 if ds.mode == "frame":
-                    row, err = evaluate_frames(det, _plugin_of(registry, det), ds, settings, make_bar)
+                    row, err = evaluate_frames(det, _plugin_of(registry, det), ds, accuracy, make_bar)
                 else:
-                    row, err = evaluate(det, _plugin_of(registry, det), ds, settings, pred_dir, make_bar)
+                    row, err = evaluate(det, _plugin_of(registry, det), ds, accuracy, pred_dir, make_bar)
                 rows.append(row)
                 errors[f"{row_key(row)}|{ds.name}"] = err
         elif ds.mode == "frame":
             raise UsageError(f"dataset {ds.name!r} is a frame-mode dataset; executors shard patch datasets only "
                              "(run it locally)")
         else:
-            rows, errors = run_sharded(ex, dets, [_plugin_of(registry, det) for det in dets], ds, settings,
+            rows, errors = run_sharded(ex, dets, [_plugin_of(registry, det) for det in dets], ds, accuracy,
                                        pred_dir, make_bar)
+        if settings.fps and ds.mode == "patch":
+            time_rows(dets, rows, ds, settings)
         where = ex.describe()
     finally:
         if ex is not executor:
@@ -234,7 +272,8 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         "environment": environment.collect(threads, _plugin_list(registry), registry.pm),
         "config": {"command": command, "detectors": [d.name for d in dets], "dataset": ds.name, "split": split,
                    "n": int(n), "tune_n": int(tune_n), "seed": ds.seed, "threads": threads, "fps": fps,
-                   "radius_px": radius, "timing_n": timing_n, "repeats": repeats, "chunk_size": chunk_size,
+                   "radius_px": radius, "timing_n": timing_n, "repeats": repeats, "timing": timing,
+                   "baseline_detector": baseline, "chunk_size": chunk_size,
                    "executor": ex.name, "address": address, "dataset_options": dict(dataset_options or {}),
                    "dataset_detector_options": dataset_defaults},
         "datasets": [ds.describe()],

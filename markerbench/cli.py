@@ -85,7 +85,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-fps", dest="fps", action="store_false", help="skip the timing pass")
     r.add_argument("--radius", type=float, default=4.0, help="matching radius in px (default: 4, the paper's)")
     r.add_argument("--timing-n", type=_positive_int, default=512, help="images in the timing pass (512)")
-    r.add_argument("--repeats", type=_positive_int, default=5, help="timing repeats; the median is reported (5)")
+    r.add_argument("--repeats", type=_positive_int, default=None,
+                   help="timing rounds (interleaved, default 11) or repeats (sequential and frame datasets, "
+                        "default 5); the median is reported")
+    r.add_argument("--timing", choices=("interleaved", "sequential"), default="interleaved",
+                   help="patch datasets: time every detector once per round, back to back, with throughput "
+                        "ratios to --baseline taken within each round (interleaved, default), or one detector "
+                        "after another (sequential)")
+    r.add_argument("--baseline", default=None, metavar="DETECTOR",
+                   help="the detector throughput ratios are taken against (default: corner-subpix when it "
+                        "runs, else the first detector)")
     r.add_argument("-O", "--option", action="append", default=[], metavar="DET.KEY=VALUE",
                    help="a detector option, e.g. -O corner-subpix.win_size=4 (repeatable)")
     r.add_argument("--quiet", action="store_true", help="no progress bars and no table")
@@ -158,12 +167,19 @@ def _print_table(rows: list[dict[str, Any]]) -> None:
     def f(v: Any, fmt: str) -> str:
         return "-" if v is None else format(v, fmt)
 
-    print(f"{'detector':<30} {'rmse_axis':>9} {'rmse':>7} {'F1':>6} {'acc':>6} {'fps_single':>11} {'fps_batch':>10}  status")
+    # The paired ratio (interleaved timing) says more than two absolute rates taken apart.
+    bases = {r.get("fps_ratio_baseline") for r in rows if r.get("fps_batch_ratio") is not None}
+    ratio = len(bases) == 1
+    print(f"{'detector':<30} {'rmse_axis':>9} {'rmse':>7} {'F1':>6} {'acc':>6} {'fps_single':>11} {'fps_batch':>10}"
+          + (f" {'x base':>7}" if ratio else "") + "  status")
     for r in rows:
         name = str(r.get("display_name") or r["detector"]) + (" (oracle)" if r.get("oracle") else "")
         print(f"{name:<30} {f(r['rmse_axis_px'], '.4f'):>9} {f(r['rmse_px'], '.3f'):>7} {f(r['f1'], '.3f'):>6} "
-              f"{f(r['accuracy'], '.3f'):>6} {f(r['fps_single'], ',.0f'):>11} {f(r['fps_batch'], ',.0f'):>10}  "
+              f"{f(r['accuracy'], '.3f'):>6} {f(r['fps_single'], ',.0f'):>11} {f(r['fps_batch'], ',.0f'):>10}"
+              + (f" {f(r.get('fps_batch_ratio'), '.2f'):>7}" if ratio else "") + "  "
               f"{r['status']}{': ' + r['error'] if r['error'] else ''}")
+    if ratio:
+        print(f"x base: fps_batch / {bases.pop()}'s, median over interleaved rounds (the same round each time)")
 
 
 def cmd_run(args: argparse.Namespace, argv: Sequence[str]) -> int:
@@ -174,7 +190,7 @@ def cmd_run(args: argparse.Namespace, argv: Sequence[str]) -> int:
                   options=_parse_options(args.option), progress=False if args.quiet else None,
                   timing_n=args.timing_n, repeats=args.repeats, executor=args.executor, address=args.address,
                   options_file=args.options_file, tuned_only=args.tuned_only, bootstrap=max(0, args.bootstrap),
-                  bootstrap_seed=args.bootstrap_seed,
+                  bootstrap_seed=args.bootstrap_seed, timing=args.timing, baseline=args.baseline,
                   dataset_options=_parse_dataset_options(args.dataset_option, args.strict),
                   command="markerbench " + " ".join(shlex.quote(a) for a in argv))
     if not args.quiet:

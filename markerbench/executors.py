@@ -254,12 +254,12 @@ def splits_needed(det: Detector, split: str, n: int, tune_n: int) -> dict[str, i
 
 def run_sharded(executor: Executor, dets: list[Detector], plugins: list[dict[str, str]], dataset: Dataset,
                 settings: Any, pred_dir: Any, progress: Any) -> tuple[list[dict[str, Any]], dict[str, np.ndarray]]:
-    """``api.run``'s loop on an executor: every detector's shards submitted up front, then each
-    detector scored on the client as in-process, then the timing passes (in this process,
-    once the shards are done)."""
+    """``api.run``'s accuracy loop on an executor: every detector's shards submitted up front,
+    then each detector scored on the client as in-process. Timing is not done here: ``api.run``
+    times every row in this process once the shards are done (throughput.time_rows)."""
     from dataclasses import replace
 
-    from .runner import add_timing, evaluate
+    from .runner import evaluate
     from .variants import row_key
 
     accuracy = replace(settings, fps=False)
@@ -270,8 +270,4 @@ def run_sharded(executor: Executor, dets: list[Detector], plugins: list[dict[str
         row, err = evaluate(det, info, dataset, accuracy, pred_dir, progress, source=src)
         rows.append(row)
         errors[f"{row_key(row)}|{dataset.name}"] = err
-    if settings.fps:
-        for det, row in zip(dets, rows):
-            det.set_threads(settings.threads)
-            add_timing(row, det, dataset, settings)
     return rows, errors

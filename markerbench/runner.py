@@ -41,6 +41,8 @@ class RunSettings:
     batch_size: int = 256
     chunk_size: int = 1000
     threads: int | None = None
+    timing: str = "interleaved"  # patch runs: "interleaved" rounds or "sequential" (throughput.py)
+    baseline: str | None = None  # the detector interleaved fps ratios are taken against
 
 
 ProgressFactory = Callable[[int, str], Any]

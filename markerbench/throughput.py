@@ -23,9 +23,16 @@ import numpy as np
 
 from .dataset import Dataset
 from .detector import Detector
-from .runner import TIMING_WHERE, RunSettings, call_detector, effective_gflops, fail_row, oracle_hints, timed_calls
+from .errors import UsageError
+from .runner import TIMING_WHERE, RunSettings, add_timing, call_detector, effective_gflops, fail_row, oracle_hints, timed_calls
 
 DEFAULT_ROUNDS = 11
+#: How ``markerbench run`` times patch detectors: in interleaved rounds (the default, this
+#: module) or one detector after another (``sequential``, the DESIGN's plain pass).
+TIMING_MODES = ("interleaved", "sequential")
+#: The detector a run's throughput ratios are taken against when it is in the run: the
+#: comparison the paper (and issue #3's throughput goal) makes.
+DEFAULT_BASELINE = "corner-subpix"
 #: Before each detector's timed calls in a round: wait until the process's other threads
 #: are idle (ONNX Runtime's intra-op threads spin for 30-100 ms after a run; a detector
 #: timed inside that window lost 2-3x here), then this much of its own untimed work.
@@ -115,3 +122,34 @@ def interleaved_timing(dets: Sequence[Detector], rows: Sequence[dict[str, Any]],
             row.update({"fps_ratio_baseline": baseline,
                         "fps_single_ratio": float(np.median(single / bs_single)),
                         "fps_batch_ratio": float(np.median(batch / bs_batch))})
+
+
+def choose_baseline(dets: Sequence[Detector], requested: str | None = None) -> str | None:
+    """The baseline of a run's throughput ratios: ``requested`` (which must be in the run),
+    else ``corner-subpix`` when it runs, else the run's first detector (None for no detectors)."""
+    names = [d.name for d in dets]
+    if requested is not None:
+        if requested not in names:
+            raise UsageError(f"timing baseline {requested!r} is not one of the run's detectors "
+                             f"({', '.join(names)}); add it to --detectors")
+        return requested
+    if DEFAULT_BASELINE in names:
+        return DEFAULT_BASELINE
+    return names[0] if names else None
+
+
+def time_rows(dets: Sequence[Detector], rows: Sequence[dict[str, Any]], dataset: Dataset,
+              settings: RunSettings) -> None:
+    """The timing phase of a patch run, after every accuracy pass: ``settings.timing`` picks
+    interleaved rounds (ratios to ``settings.baseline`` within each round) or one detector
+    after another (medians of ``settings.repeats`` repeats, no paired ratios)."""
+    if settings.timing == "sequential":
+        for det, row in zip(dets, rows):
+            det.set_threads(settings.threads)
+            add_timing(row, det, dataset, settings)
+            if row["status"] == "ok":
+                row.update({"timing_protocol": f"sequential, {settings.repeats} repeats", **effective_gflops(det, row)})
+        return
+    if settings.timing != "interleaved":
+        raise UsageError(f"timing must be one of {', '.join(TIMING_MODES)}, got {settings.timing!r}")
+    interleaved_timing(dets, rows, dataset, settings, settings.baseline or "", rounds=settings.repeats)

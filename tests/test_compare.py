@@ -56,7 +56,7 @@ def test_degraded_results_fail_the_gate(tmp_path, base_dir, capsys, what, text):
         elif what == "f1":
             row["f1"] -= 0.05
         elif what == "fps":
-            row["fps_single"] /= 2
+            _halve_ratio(row)  # the absolute rate and the paired ratio the run timed it with
         elif what == "failed":
             row.update(status="failed", error="RuntimeError: boom", rmse_px=None, f1=None)
         elif what == "missing":

@@ -123,6 +123,8 @@ def test_frame_run_end_to_end(tmp_path) -> None:
     assert row["recall"] == 1.0 and row["precision"] == 1.0 and row["ap"] == pytest.approx(1.0)
     assert row["rmse_px"] == pytest.approx(0.25)  # the detector's deliberate +0.25 px x offset
     assert row["fps_unit"] == "frames/s" and row["frame_size"] == "80x60" and row["fps_single"] > 0
+    # Frame detectors are timed one after another, not in interleaved rounds (api.run).
+    assert res.doc["config"]["timing"] == "sequential" and "fps_batch_ratio" not in row
     doc = json.loads((tmp_path / "run" / "results.json").read_text())
     assert doc["results"][0]["pr_curve"]["precision"][0] == 1.0
     assert (tmp_path / "run" / "report.md").exists()

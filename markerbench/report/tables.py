@@ -299,12 +299,24 @@ def extended_table(results: Mapping[str, Any]) -> Table:
     ]
     if any(r.get("gflops_effective") for r in result_rows(results)):
         columns.insert(-2, Column("GFLOP/s (peak)", lambda r: r, _gflops, keep=True))
+    bases = sorted({str(r["fps_ratio_baseline"]) for r in result_rows(results)
+                    if r.get("fps_batch_ratio") is not None and r.get("fps_ratio_baseline")})
+    if bases:
+        columns.insert(-2, Column("× baseline (batch)", lambda r: r, _paired_ratio, keep=True))
     table = _build(result_rows(results), columns, [BEST_NOTE])
+    if bases:
+        table.notes.append(f"× baseline (batch): fps_batch over {' / '.join(bases)}'s, the median over interleaved "
+                           "timing rounds of the ratio within each round (a load burst moves both alike).")
     if any(r.get("gflops_effective") for r in result_rows(results)):
         table.notes.append(gflops_note(result_rows(results)))
     # The FPS columns format the whole row, so bold them by hand.
     _bold_fps(table, result_rows(results))
     return table
+
+
+def _paired_ratio(row: Mapping[str, Any]) -> str:
+    x = fmt.number(row.get("fps_batch_ratio"))
+    return fmt.DASH if x is None else f"{x:.2f}× {row.get('fps_ratio_baseline')}"
 
 
 def _bold_fps(table: Table, rows: Sequence[Mapping[str, Any]]) -> None:
