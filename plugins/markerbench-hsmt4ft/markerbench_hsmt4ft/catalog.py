@@ -75,6 +75,10 @@ SPECS: dict[str, ModelSpec] = {s.name: s for s in (
               "multi-task HSMT4FT: SimpleConv trained with an extra sigma-2 Gaussian heatmap head; x/y/conf served"),
     ModelSpec("hsmt4ft-s2", "s2", 3,
               "faster HSMT4FT (beyond the paper): stride-2 4x4 first conv, 4 layers, ~0.23 M MACs; ONNX Runtime"),
+    ModelSpec("hsmt4ft-s2-refine", "s2-refine", 3,
+              "faster HSMT4FT (beyond the paper), all CNN: hsmt4ft-s2 finds and scores the marker, a ~0.1 M-MAC "
+              "refiner net places it from a 12x12 crop around that point; ONNX Runtime",
+              fully_conv=False, init_from="hsmt4ft-s2"),
     ModelSpec("hsmt4ft-s2w", "s2w", 3,
               "faster HSMT4FT (beyond the paper): stride-2 4x4 first conv, wider middle (8-24-24), ~0.38 M MACs"),
     ModelSpec("hsmt4ft-medium", "simple", 3,

@@ -23,8 +23,10 @@ def test_shapes(name):
     y = m(x)
     assert y.shape == (5, SPECS[name].outputs)
     assert m.logits(x).shape == y.shape
-    if SPECS[name].arch != "pos-relu":
+    if SPECS[name].arch not in M.LINEAR_XY:
         assert float(y.min()) >= 0.0 and float(y.max()) <= 1.0
+    elif y.shape[1] == 3:  # linear x, y; the confidence still through a sigmoid
+        assert float(y[:, 2].min()) >= 0.0 and float(y[:, 2].max()) <= 1.0
     if SPECS[name].fully_conv:
         assert m.forward_map(torch.rand(2, 1, 40, 56)).shape[:2] == (2, SPECS[name].outputs)
 
@@ -239,7 +241,43 @@ def test_augmentations_keep_shape_and_range():
     assert m.shape == (2, 1, 4, 4) and float(m[0, 0, 0, 1]) == pytest.approx(0.5)  # green site unchanged
 
 
-@pytest.mark.parametrize("name", ["hsmt4ft", "mixed-centroid-bayer"])
+def test_s2_refine_crops_the_window_around_the_estimate():
+    m = M.build("hsmt4ft-s2-refine")
+    x = torch.rand(4, 1, 24, 24)
+    est = torch.tensor([[11.2, 11.9], [3.0, 20.5], [-8.0, 30.0], [17.99, 6.0]])
+    window, origin = m.crop(x, est)
+    assert window.shape == (4, 1, 12, 12)
+    padded = torch.nn.functional.pad(x, (6, 6, 6, 6), mode="replicate")
+    for i in range(4):
+        ox, oy = (int(v) + 6 for v in origin[i])
+        assert torch.equal(window[i, 0], padded[i, 0, oy : oy + 12, ox : ox + 12])
+    # The estimate lands in the window's middle pixel pair (5 <= est - origin < 6) ...
+    assert torch.all((est[[0, 1, 3]] - origin[[0, 1, 3]] >= 5) & (est[[0, 1, 3]] - origin[[0, 1, 3]] < 6))
+    # ... unless it lies off the padded patch, where the window stops at the padding.
+    assert origin[2].tolist() == [-6.0, 18.0]
+
+
+def test_s2_refine_trains_the_refiner_only_and_keeps_the_trunks_confidence():
+    torch.manual_seed(0)
+    s2 = M.build("hsmt4ft-s2")
+    m = M.build("hsmt4ft-s2-refine")
+    assert M.transfer(m, s2.state_dict())  # trunk.convs.* from the s2 checkpoint
+    trunk0 = {k: v.clone() for k, v in m.trunk.state_dict().items()}
+    refine0 = {k: v.clone() for k, v in m.refine.state_dict().items()}
+    opt = torch.optim.Adam(m.parameters(), lr=1e-2)
+    m.train()
+    x = torch.rand(8, 1, 24, 24)
+    loss, _ = eq3_loss(m.logits(x), torch.full((8, 2), 0.5), torch.ones(8), 576, linear_xy=True)
+    loss.backward()
+    opt.step()
+    assert all(torch.equal(v, trunk0[k]) for k, v in m.trunk.state_dict().items())
+    assert any(not torch.equal(v, refine0[k]) for k, v in m.refine.state_dict().items())
+    m.eval()
+    with torch.no_grad():
+        assert torch.allclose(m(x)[:, 2], s2(x)[:, 2])
+
+
+@pytest.mark.parametrize("name", ["hsmt4ft", "mixed-centroid-bayer", "hsmt4ft-s2-refine"])
 def test_export_matches_torch(tmp_path, name):
     from markerbench_hsmt4ft.training.export import export_onnx, real_samples, verify
 

@@ -20,3 +20,14 @@ def test_shipped_hsmt4ft_bound_on_2000_samples() -> None:
     assert row["status"] == "ok", row.get("error")
     assert row["rmse_axis_px"] <= 0.12
     assert row["f1"] >= 0.98
+
+
+@pytest.mark.skipif(not (MODELS_DIR / "hsmt4ft-s2-refine.onnx").exists(), reason="hsmt4ft-s2-refine is not shipped")
+def test_shipped_s2_refine_bound_on_2000_samples() -> None:
+    # hsmt4ft-s2 alone reads ~0.20 px here: a refiner that stopped refining fails this.
+    res = markerbench.run(detectors="hsmt4ft-s2-refine", dataset="synthetic-easy", n=2000, tune_n=1000, fps=False,
+                          progress=False, bootstrap=0)
+    row = res.rows[0]
+    assert row["status"] == "ok", row.get("error")
+    assert row["rmse_axis_px"] <= 0.06
+    assert row["f1"] >= 0.99

@@ -29,7 +29,7 @@ import markerbench
 from ..catalog import MODELS_DIR, PATCH, SPECS, manifest_path, onnx_path
 from ..onnx_detector import choose_batch_size, detector_class, make_session
 from . import data as D
-from .models import HeatmapNet, MixedCentroid, build, macs
+from .models import LINEAR_XY, HeatmapNet, MixedCentroid, build, macs
 from .train import DEFAULT_WORK, git_commit
 
 OPSET = 18
@@ -187,8 +187,8 @@ def export(model_name: str, work: str | Path | None = None, models_dir: str | Pa
     common = {
         "base_model": model_name, "arch": spec.arch, "outputs": spec.outputs, "position_only": spec.position_only,
         "raw_input": spec.raw_input,
-        "convention": "outputs sigmoid x, y in [0,1] of the patch in pixel-edge units: x_px = x * W - 0.5; "
-                      "third output = confidence P",
+        "convention": (f"outputs {'linear' if spec.arch in LINEAR_XY else 'sigmoid'} x, y in [0,1] of the patch "
+                       "in pixel-edge units: x_px = x * W - 0.5; third output = confidence P"),
         "input": {"name": "image", "shape": ["batch", 1, "height" if fully_conv else PATCH,
                                              "width" if fully_conv else PATCH],
                   "dtype": "float32", "scale": "uint8 / 255"},

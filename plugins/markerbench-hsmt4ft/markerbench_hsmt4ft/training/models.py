@@ -188,6 +188,72 @@ class MixedCentroid(nn.Module):
         return torch.sigmoid(self.logits(x))
 
 
+class S2Refine(nn.Module):
+    """hsmt4ft-s2 finds the marker; a small convolutional refiner reads a crop around its point.
+
+    ``trunk`` is the s2 stack (frozen: its weights come from a trained hsmt4ft-s2 and give
+    the confidence unchanged). Its position picks a ``CROP`` x ``CROP`` window of the
+    edge-padded patch, placed so the estimate falls in the window's middle pixel pair;
+    ``refine`` (valid 3x3 convs, the last at stride 2, ~0.1 M MACs) regresses the marker
+    centre inside that window in pixels. The crop makes the task translation-normalised:
+    the refiner only has to read the X-junction within a pixel or so of the middle, which
+    a few thousand weights learn far better than a 24x24 net places it absolutely. While
+    training, ``jitter_px`` Gaussian noise on the estimate makes the refiner robust to the
+    trunk's errors. Outputs: x, y normalised to the patch (linear, not through a sigmoid)
+    and the trunk's confidence; ``forward`` applies the sigmoid to the confidence only.
+    """
+
+    CROP = 12
+    PAD = 6
+
+    def __init__(self, widths: tuple[int, int, int] = (8, 16, 16), jitter_px: float = 0.15) -> None:
+        super().__init__()
+        self.trunk = ConvStack([1, 8, 16, 16, 3], [4, 5, 5, 3], strides=[2, 1, 1, 1])
+        for p in self.trunk.parameters():
+            p.requires_grad_(False)
+        a, b, c = widths
+        self.refine = ConvStack([1, a, b, c, 2], [3, 3, 3, 3], out_act="linear", strides=[1, 1, 2, 1])
+        self.jitter_px = jitter_px
+        self.outputs = 3
+
+    def train(self, mode: bool = True) -> "S2Refine":
+        super().train(mode)
+        self.trunk.eval()  # frozen: never in training mode
+        return self
+
+    def crop(self, x: torch.Tensor, est_px: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B,1,CROP,CROP) windows of the edge-padded patch and their top-left corners in patch px."""
+        n, _, h, w = x.shape
+        k, pad = self.CROP, self.PAD
+        origin = (torch.floor(est_px) - (k // 2 - 1)).clamp(min=-pad, max=min(h, w) + pad - k)
+        padded = F.pad(x, (pad, pad, pad, pad), mode="replicate").reshape(n, -1)
+        steps = torch.arange(k, dtype=torch.long)
+        o = origin.long() + pad
+        rows = (o[:, 1:2] + steps).unsqueeze(2)  # (B, k, 1)
+        cols = (o[:, 0:1] + steps).unsqueeze(1)  # (B, 1, k)
+        index = (rows * (w + 2 * pad) + cols).reshape(n, k * k)
+        return torch.gather(padded, 1, index).reshape(n, 1, k, k), origin
+
+    def logits(self, x: torch.Tensor) -> torch.Tensor:
+        h, w = x.shape[-2:]
+        t = self.trunk.logits(x)
+        size = torch.tensor([w, h], dtype=x.dtype)
+        est = torch.sigmoid(t[:, :2]) * size - 0.5
+        if self.training and self.jitter_px > 0:
+            est = est + self.jitter_px * torch.randn_like(est)
+        window, origin = self.crop(x, est.detach())
+        xy_px = origin + self.refine.logits(window) + (self.CROP / 2 - 0.5)
+        return torch.cat([(xy_px + 0.5) / size, t[:, 2:3]], dim=1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = self.logits(x)
+        return torch.cat([y[:, :2], torch.sigmoid(y[:, 2:3])], dim=1)
+
+
+#: Architectures whose x, y outputs are linear (Eq. 3 then uses them without a sigmoid).
+LINEAR_XY = ("pos-relu", "s2-refine")
+
+
 def build(name: str, equivariant: str | None = None) -> nn.Module:
     """A freshly initialised network for catalogue model ``name``; ``equivariant="d2"``:
     its mirror-equivariant weight-tied form (``equivariant.py``)."""
@@ -216,6 +282,8 @@ def build(name: str, equivariant: str | None = None) -> nn.Module:
     if arch == "s2w":
         # s2 with 24 instead of 16 middle channels: more capacity at ~1.6x the MACs
         return ConvStack([1, 8, 24, 24, 3], [4, 5, 5, 3], strides=[2, 1, 1, 1])
+    if arch == "s2-refine":
+        return S2Refine()
     if arch == "heatmap":
         return HeatmapNet()
     if arch == "centroid":

@@ -34,7 +34,7 @@ from . import data as D
 from .augment import Augmenter, Curriculum, random_mirrors
 from .loss import eq3_loss, heatmap_loss
 from .grow import convs_of, identity_, insert_, parse_grow, set_held
-from .models import HeatmapNet, build, macs, transfer
+from .models import LINEAR_XY, HeatmapNet, build, macs, transfer
 
 DEFAULT_WORK = Path(".markerbench-cache") / "train"
 # Settings a resumed run must share with the checkpoint (the rest may change, e.g. epochs).
@@ -206,7 +206,7 @@ class Trainer:
                 raise ValueError(f"--mix {cfg.mix}: {self.mix.image_shape} images, {cfg.dataset} has {self.ds.image_shape}")
         # Raw-input models trained on a grey dataset see synthetic mosaics.
         self.augment = Augmenter(bayer=self.spec.raw_input and not self.ds.raw_input)
-        self.linear_xy = self.spec.arch == "pos-relu"
+        self.linear_xy = self.spec.arch in LINEAR_XY
         self._stop = False
 
     # -- set-up ---------------------------------------------------------------------
