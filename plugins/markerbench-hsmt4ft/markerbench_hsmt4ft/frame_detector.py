@@ -35,7 +35,7 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, ClassVar, Sequence
+from typing import Any, Callable, ClassVar, Sequence
 
 import numpy as np
 
@@ -66,6 +66,9 @@ FRAME_OPTIONS: dict[str, Option] = {
     "repatch": Option(False, "second stage: re-run the network on the 24x24 crop centred on each detection (the "
                              "patch model exactly: for a 24x24 input the whole-frame network is the patch network) "
                              "and take its position", bool),
+    "refine_net": Option("", "second stage, all CNN: a shipped patch model (e.g. hsmt4ft-s2-refine) run on the "
+                             "24x24 crop centred on each detection, whose position is taken ('' = off; after "
+                             "repatch, before subpix_win)", str),
     "score": Option("cluster", "score: 'peak' (P of the peak window) or 'cluster' (mean P of its cluster times the "
                                "fraction of windows that agree)", str, choices=("peak", "cluster")),
     "subpix_win": Option(4, "last stage, beyond the paper: refine each detection with cv2.cornerSubPix, this "
@@ -250,6 +253,8 @@ class OnnxFrameDetector(LazySession, Detector):
                 d = self.decode(m)
                 if self.config["repatch"] and len(d):
                     d = self.repatch(im, d)
+                if self.config["refine_net"] and len(d):
+                    d = self.repatch(im, d, self.refine_net_outputs)
                 if self.config["subpix_win"] and len(d):
                     d = self.subpix(raw, d)
                 result.append(d)
@@ -263,14 +268,31 @@ class OnnxFrameDetector(LazySession, Detector):
         keep = _greedy_dedup(xy, self.config["dedup_px"])
         return Detections(xy[keep], det.score[keep])
 
-    def repatch(self, image: np.ndarray, det: Detections) -> Detections:
-        """Positions from the network on the 24x24 crop centred on each detection (scores kept)."""
+    def refine_net_outputs(self, crops: np.ndarray) -> np.ndarray:
+        """``refine_net``'s patch model on (N, 1, 24, 24) crops in [0, 1] -> (N, C) outputs."""
+        name = str(self.config["refine_net"])
+        key = (name, getattr(self, "threads", None))
+        if getattr(self, "_refine_key", None) != key:
+            from .onnx_detector import make_session
+
+            path = onnx_path(name, MODELS_DIR)
+            if not path.exists():
+                raise ValueError(f"{self.name}: refine_net={name!r}: no such shipped patch model ({path} is missing)")
+            self._refine_session, self._refine_key = make_session(path, getattr(self, "threads", None)), key
+        sess = self._refine_session
+        return np.asarray(sess.run(None, {sess.get_inputs()[0].name: crops})[0])
+
+    def repatch(self, image: np.ndarray, det: Detections,
+                net: Callable[[np.ndarray], np.ndarray] | None = None) -> Detections:
+        """Positions from a patch network (``net``; default this detector's own) on the 24x24
+        crop centred on each detection (scores kept)."""
+        net = net or self.run_map
         h, w = image.shape
         x0 = np.clip(np.rint(det.xy[:, 0] - (PATCH - 1) / 2.0), 0, w - PATCH).astype(np.int64)
         y0 = np.clip(np.rint(det.xy[:, 1] - (PATCH - 1) / 2.0), 0, h - PATCH).astype(np.int64)
         views = np.lib.stride_tricks.sliding_window_view(image, (PATCH, PATCH))
         crops = np.ascontiguousarray(views[y0, x0], dtype=np.float32)[:, None]
-        out = np.concatenate([self.run_map(crops[k : k + 256]) for k in range(0, len(crops), 256)])
+        out = np.concatenate([net(crops[k : k + 256]) for k in range(0, len(crops), 256)])
         out = out.reshape(len(crops), -1)[:, :2].astype(np.float64)
         xy = out * PATCH - 0.5 + np.stack([x0, y0], axis=1)
         xy = np.where(np.isfinite(xy), xy, det.xy)

@@ -93,6 +93,25 @@ def test_network_decoding_alone_finds_every_marker(det, frames):
             assert err <= NET_TOLERANCE_PX[det.name], f"{det.name}: marker at {p.round(3)} {err:.3f} px away"
 
 
+@pytest.mark.skipif(not (MODELS_DIR / "hsmt4ft-s2-refine.onnx").exists(), reason="hsmt4ft-s2-refine not shipped")
+def test_refine_net_places_each_detection_with_a_patch_model(frames):
+    """``refine_net``: an all-CNN last stage (the patch cascade on the crop around each detection)."""
+    if "hsmt4ft-s2-frame" not in FRAME:
+        pytest.skip("models/hsmt4ft-s2.onnx not exported")
+    cls = FRAME["hsmt4ft-s2-frame"]
+    own, net = cls(subpix_win=0), cls(subpix_win=0, refine_net="hsmt4ft-s2-refine")
+    errs = {"own": [], "net": []}
+    for image, truth in frames:
+        for key, d in (("own", own), ("net", net)):
+            out = d.detect(image)
+            errs[key] += [np.hypot(*(out.xy - p).T).min() for p in truth]
+    rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in errs.items()}
+    assert max(errs["net"]) <= 0.15, rms  # as tight as the cornerSubPix stage on these frames
+    assert rms["net"] < rms["own"], rms
+    with pytest.raises(ValueError, match="refine_net='no-such-model'.*no-such-model.onnx is missing"):
+        cls(refine_net="no-such-model").detect(frames[0][0])
+
+
 def test_mixed_centroid_frame_network_within_half_a_pixel(frames):
     """Its own decoding, despite patch-trained zero padding meeting real neighbours in a frame.
 
