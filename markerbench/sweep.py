@@ -98,7 +98,8 @@ def run_sweep(detectors: Any = None, vary: Sequence[tuple[str, Sequence[float]]]
     from .api import _plugin_list, _plugin_of, _progress_factory, resolve_detectors
     from .executors import ShardSource, make_executor, splits_needed
     from .plugins import get_registry
-    from .runner import RunSettings, add_timing, evaluate, TIMING_WHERE
+    from .runner import RunSettings, evaluate, TIMING_WHERE
+    from .throughput import choose_baseline, time_rows
 
     registry = registry or get_registry()
     entry = registry.dataset_entry(DATASET)
@@ -129,16 +130,21 @@ def run_sweep(detectors: Any = None, vary: Sequence[tuple[str, Sequence[float]]]
                 for j, det in enumerate(dets):
                     sources[i, j] = ShardSource(ex, det, ds, splits_needed(det, "test", settings.n, settings.tune_n),
                                                 settings.chunk_size, threads)
+        # Timing per point, after that point's accuracy passes: every detector once per round,
+        # back to back, ratios to the baseline within each round (throughput.py).
+        timing = RunSettings(**{**settings.__dict__, "fps": True, "baseline": choose_baseline(dets)})
         for i, ((label, p), ds) in enumerate(zip(pts, datasets)):
             cached = _Cached(ds)
+            point_rows = []
             for j, det in enumerate(dets):
                 row, _ = evaluate(det, _plugin_of(registry, det), cached if not sources else ds, settings, None,
                                   make_bar, source=sources.get((i, j)))
-                if fps:
-                    add_timing(row, det, ds, RunSettings(**{**settings.__dict__, "fps": True}))
                 row.update({"point": i, "variable": label, "value": p.get(label) if label != "grid" else None,
                             **{k: ds.config[k] for k in entry.cls.options}})
-                rows.append(row)
+                point_rows.append(row)
+            if fps:
+                time_rows(dets, point_rows, ds, timing)
+            rows.extend(point_rows)
     finally:
         if ex is not executor:
             ex.close()
@@ -150,6 +156,8 @@ def run_sweep(detectors: Any = None, vary: Sequence[tuple[str, Sequence[float]]]
         "config": {"command": command, "detectors": [d.name for d in dets], "dataset": DATASET, "split": "test",
                    "n": int(n), "tune_n": int(tune_n), "seed": datasets[0].seed, "threads": threads, "fps": fps,
                    "grid": grid, "vary": {k: list(v) for k, v in vary}, "fixed": fixed,
+                   "timing": "interleaved" if fps else None, "repeats": repeats if fps else None,
+                   "baseline_detector": timing.baseline if fps else None,
                    "chunk_size": chunk_size, "executor": ex.name, "address": address},
         "datasets": [{**datasets[0].describe(), "options": {k: o.default for k, o in entry.cls.options.items()},
                       "note": "options at the nominal point; each row records its own"}],

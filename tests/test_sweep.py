@@ -95,3 +95,15 @@ def test_sweep_grid_and_bad_usage(tmp_path, capsys):
     assert (tmp_path / "g" / "plots" / "sweep_f1_vs_angle.png").exists()
     assert main(["sweep", "--vary", "nope=0:1:2", "--out", str(tmp_path / "x")]) == 2
     assert "unknown nuisance" in capsys.readouterr().err
+
+
+def test_sweep_timing_is_interleaved_per_point():
+    res = run_sweep(detectors="shi-tomasi,corner-subpix", vary=[("blur", [0.0, 1.0])], n=100, tune_n=60, fps=True,
+                    timing_n=32, repeats=3, progress=False)
+    assert res.doc["config"]["timing"] == "interleaved" and res.doc["config"]["baseline_detector"] == "corner-subpix"
+    assert len(res.doc["results"]) == 4
+    for row in res.doc["results"]:
+        assert row["timing_protocol"] == "interleaved, 3 rounds" and row["fps_batch"] > 0
+        assert row["fps_ratio_baseline"] == "corner-subpix"
+        if row["detector"] == "corner-subpix":
+            assert row["fps_batch_ratio"] == 1.0  # timed in the same rounds as itself, at its own point
