@@ -221,6 +221,8 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         baseline = None
     else:
         baseline = choose_baseline(dets, baseline) if timing == "interleaved" else None
+        if not fps:
+            baseline = None  # nothing is timed, so no ratio has a baseline
     if repeats is None:
         repeats = DEFAULT_ROUNDS if timing == "interleaved" else DEFAULT_REPEATS
     out_path = Path(out) if out is not None else None

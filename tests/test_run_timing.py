@@ -85,3 +85,10 @@ def test_cli_prints_the_paired_ratio_column(tmp_path, capsys):
     assert "x base" in out and "fps_batch / corner-subpix's" in out
     line = next(ln for ln in out.splitlines() if ln.startswith("corner-subpix "))
     assert " 1.00 " in line
+
+
+def test_no_fps_records_no_baseline():
+    res = markerbench.run(detectors="harris,corner-subpix", fps=False, **KW)
+    assert res.doc["config"]["baseline_detector"] is None
+    assert res.doc["protocol"]["timing"] == "no timing pass (--no-fps)"
+    assert all(r["fps_batch"] is None and "fps_batch_ratio" not in r for r in res.rows)
