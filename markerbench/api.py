@@ -263,7 +263,7 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
             rows, errors = run_sharded(ex, dets, [_plugin_of(registry, det) for det in dets], ds, accuracy,
                                        pred_dir, make_bar)
         if settings.fps and ds.mode == "patch":
-            time_rows(dets, rows, ds, settings)
+            time_rows(dets, rows, ds, settings, make_bar)
         where = ex.describe()
     finally:
         if ex is not executor:

@@ -24,7 +24,8 @@ import numpy as np
 from .dataset import Dataset
 from .detector import Detector
 from .errors import UsageError
-from .runner import TIMING_WHERE, RunSettings, add_timing, call_detector, effective_gflops, fail_row, oracle_hints, timed_calls
+from .runner import (TIMING_WHERE, ProgressFactory, RunSettings, _no_progress, add_timing, call_detector,
+                     effective_gflops, fail_row, oracle_hints, timed_calls)
 
 DEFAULT_ROUNDS = 11
 #: How ``markerbench run`` times patch detectors: in interleaved rounds (the default, this
@@ -77,8 +78,11 @@ def _rate(fn: Callable[[], None], n: int) -> float:
 
 
 def interleaved_timing(dets: Sequence[Detector], rows: Sequence[dict[str, Any]], dataset: Dataset,
-                       settings: RunSettings, baseline: str, rounds: int = DEFAULT_ROUNDS) -> None:
-    """Time every ok row's detector in interleaved rounds; add fps and fps-ratio keys to the rows."""
+                       settings: RunSettings, baseline: str, rounds: int = DEFAULT_ROUNDS,
+                       progress: ProgressFactory | None = None) -> None:
+    """Time every ok row's detector in interleaved rounds; add fps and fps-ratio keys to the rows.
+
+    ``progress(total, desc)``: a bar advanced once per detector per round (``api.run``'s)."""
     chunk = next(dataset.iter_chunks(settings.split, settings.timing_n, settings.timing_n))
     images = chunk.images
     live: list[tuple[Detector, dict[str, Any], tuple[Callable[[], None], ...], int]] = []
@@ -95,16 +99,21 @@ def interleaved_timing(dets: Sequence[Detector], rows: Sequence[dict[str, Any]],
         except Exception as exc:
             fail_row(row, exc)
     rates: dict[int, list[list[float]]] = {i: [[], []] for i in range(len(live))}
-    for _ in range(max(1, rounds)):
-        for i, (det, row, calls, _) in enumerate(live):
-            if row["status"] != "ok":
-                continue
-            try:
-                calls[2]()  # settle: lets the previous detector's worker threads (e.g. ONNX Runtime's spin) go idle
-                for k, fn in enumerate(calls[:2]):
-                    rates[i][k].append(_rate(fn, len(images)))
-            except Exception as exc:
-                fail_row(row, exc)
+    bar = (progress or _no_progress)(max(1, rounds) * len(live), f"timing {len(live)} detectors, interleaved")
+    try:
+        for _ in range(max(1, rounds)):
+            for i, (det, row, calls, _) in enumerate(live):
+                bar.update(1)
+                if row["status"] != "ok":
+                    continue
+                try:
+                    calls[2]()  # settle: lets the previous detector's worker threads (e.g. ONNX Runtime's spin) go idle
+                    for k, fn in enumerate(calls[:2]):
+                        rates[i][k].append(_rate(fn, len(images)))
+                except Exception as exc:
+                    fail_row(row, exc)
+    finally:
+        bar.close()
     base = next((i for i, (det, row, _, _) in enumerate(live) if det.name == baseline and row["status"] == "ok"
                  and row.get("variant", "default") == "default"), None)
     for i, (det, row, _, bs) in enumerate(live):
@@ -139,7 +148,7 @@ def choose_baseline(dets: Sequence[Detector], requested: str | None = None) -> s
 
 
 def time_rows(dets: Sequence[Detector], rows: Sequence[dict[str, Any]], dataset: Dataset,
-              settings: RunSettings) -> None:
+              settings: RunSettings, progress: ProgressFactory | None = None) -> None:
     """The timing phase of a patch run, after every accuracy pass: ``settings.timing`` picks
     interleaved rounds (ratios to ``settings.baseline`` within each round) or one detector
     after another (medians of ``settings.repeats`` repeats, no paired ratios)."""
@@ -152,4 +161,5 @@ def time_rows(dets: Sequence[Detector], rows: Sequence[dict[str, Any]], dataset:
         return
     if settings.timing != "interleaved":
         raise UsageError(f"timing must be one of {', '.join(TIMING_MODES)}, got {settings.timing!r}")
-    interleaved_timing(dets, rows, dataset, settings, settings.baseline or "", rounds=settings.repeats)
+    interleaved_timing(dets, rows, dataset, settings, settings.baseline or "", rounds=settings.repeats,
+                       progress=progress)
