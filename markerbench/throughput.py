@@ -1,5 +1,8 @@
 """Interleaved timing: throughput as a ratio to a baseline detector timed alongside it.
 
+The timing phase of ``markerbench run`` (patch datasets, by default), ``reference``,
+``sweep --fps`` (per point) and ``compare --retime``.
+
 The standard timing pass times one detector after another, so a burst of load from
 another process lands on one detector's figure and not on the baseline's: on a shared
 two-core machine ratios of such figures moved by ±50 % between reruns. Here every round
