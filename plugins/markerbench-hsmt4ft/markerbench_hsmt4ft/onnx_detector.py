@@ -1,8 +1,8 @@
 """Detectors that run an exported ONNX file with ONNX Runtime (numpy + onnxruntime only).
 
-Output convention of every network here: sigmoid-normalised x, y in [0, 1] of the
-patch in pixel-EDGE units (0 = left edge of the first pixel, 1 = right edge of the
-last), so in markerbench's pixel-centre convention ``x_px = x_norm * W - 0.5`` (the
+Output convention of every network here: x, y normalised to [0, 1] of the patch (through
+a sigmoid, or linear for hsmt4ft-pos-relu and the hsmt4ft-s2-refine cascade) in pixel-EDGE
+units (0 = left edge of the first pixel, 1 = right edge of the last), so in markerbench's pixel-centre convention ``x_px = x_norm * W - 0.5`` (the
 training targets use the inverse, ``(x + 0.5) / W``). The score is the confidence P
 (a constant 1.0 for the position-only nets, which set ``constant_score``).
 """

@@ -188,7 +188,9 @@ def export(model_name: str, work: str | Path | None = None, models_dir: str | Pa
         "base_model": model_name, "arch": spec.arch, "outputs": spec.outputs, "position_only": spec.position_only,
         "raw_input": spec.raw_input,
         "convention": (f"outputs {'linear' if spec.arch in LINEAR_XY else 'sigmoid'} x, y in [0,1] of the patch "
-                       "in pixel-edge units: x_px = x * W - 0.5; third output = confidence P"),
+                       "in pixel-edge units: x_px = x * W - 0.5"
+                       + (" (position-only: no confidence output)" if spec.position_only
+                          else "; third output = confidence P")),
         "input": {"name": "image", "shape": ["batch", 1, "height" if fully_conv else PATCH,
                                              "width" if fully_conv else PATCH],
                   "dtype": "float32", "scale": "uint8 / 255"},
