@@ -59,6 +59,9 @@ def add_commands(subparsers: Any) -> None:
     t.add_argument("--equivariant", default=None, choices=["d2"],
                    help="train the stack mirror-equivariant (d2: left-right, top-bottom, 180 deg; weight-tied "
                         "group convolutions); the export is the same plain network")
+    t.add_argument("--precision", default="fp32", choices=["fp32", "bf16"],
+                   help="bf16: the early convolutions' training forward in bfloat16 (several times faster on "
+                        "CPUs with AMX / AVX-512 BF16); weights, validation and export stay fp32")
     t.add_argument("--patience", type=int, default=10, help="early-stopping patience in epochs (10)")
     t.add_argument("--seed", type=int, default=0, help="initialisation, shuffling and augmentation seed (0)")
     t.add_argument("--threads", type=int, default=1, help="torch threads (default 1: the machine is shared)")
@@ -116,7 +119,8 @@ def cmd_train(args: argparse.Namespace) -> int:
                           heatmap_weight=args.heatmap_weight, progress=args.progress,
                           lr_decay_start=args.lr_decay_start, lr_final=args.lr_final,
                           lr_peak=args.lr_peak, ema=args.ema, grow=args.grow, grow_var=args.grow_var,
-                          mix=args.mix, mirror=args.mirror, equivariant=args.equivariant)
+                          mix=args.mix, mirror=args.mirror, equivariant=args.equivariant,
+                          precision=args.precision)
         train(cfg)
     except (FileExistsError, FileNotFoundError, ValueError) as exc:
         print(f"markerbench train: error: {exc}", file=sys.stderr)

@@ -202,6 +202,7 @@ def export(model_name: str, work: str | Path | None = None, models_dir: str | Pa
                      "lr_schedule": {k: cfg.get(k) for k in ("lr_decay_start", "lr_final", "lr_peak")},
                      "ema": cfg.get("ema"), "work": cfg.get("work"),
                      "mix": cfg.get("mix"), "mirror": cfg.get("mirror"), "equivariant": cfg.get("equivariant"),
+                     "precision": cfg.get("precision", "fp32"),
                      "grow": cfg.get("grow"), "grow_var": cfg.get("grow_var") if cfg.get("grow") else None,
                      "curriculum": cfg["curriculum"], "threads": cfg["threads"],
                      "samples_seen": run_state.get("samples_seen", ck.get("samples_seen")),

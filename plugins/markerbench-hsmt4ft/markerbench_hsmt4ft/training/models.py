@@ -44,9 +44,20 @@ class ConvStack(nn.Module):
     def _act(self, x: torch.Tensor) -> torch.Tensor:
         return F.leaky_relu(x, LEAKY) if self.act == "leaky" else F.relu(x)
 
+    # Convolutions run in bf16 while training (``precision.py``); empty: all fp32.
+    low_precision_layers: tuple[int, ...] = ()
+
     def logits_map(self, x: torch.Tensor) -> torch.Tensor:
+        low = self.low_precision_layers if self.training else ()
+        if low:
+            x = x.contiguous(memory_format=torch.channels_last)
         for i, conv in enumerate(self.convs):
-            x = conv(x)
+            if i in low:
+                with torch.autocast("cpu", dtype=torch.bfloat16):
+                    x = conv(x)
+                x = x.float()
+            else:
+                x = conv(x)
             if i < len(self.convs) - 1:
                 x = self._act(x)
         return x

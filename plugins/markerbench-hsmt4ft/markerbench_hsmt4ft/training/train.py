@@ -34,6 +34,7 @@ from . import data as D
 from .augment import Augmenter, Curriculum, random_mirrors
 from .loss import eq3_loss, heatmap_loss
 from .grow import convs_of, identity_, insert_, parse_grow, set_held
+from .precision import cpu_has_bf16, set_precision
 from .models import LINEAR_XY, HeatmapNet, build, macs, transfer
 
 DEFAULT_WORK = Path(".markerbench-cache") / "train"
@@ -102,6 +103,9 @@ class TrainConfig:
     # "d2": train the stack in its mirror-equivariant weight-tied form (``equivariant.py``);
     # export writes the same plain architecture.
     equivariant: str | None = None
+    # "bf16": the early convolutions' training forward in bfloat16 (``precision.py``); may
+    # change on resume (e.g. a last fp32 polish). Validation and export are always fp32.
+    precision: str = "fp32"
     progress: bool = True
     stop_after_steps: int | None = None  # for tests: behave as if killed after this many steps
 
@@ -260,6 +264,10 @@ class Trainer:
             raise ValueError(f"--val-n {cfg.val_n}: must be at least 1")
         if cfg.batch_size < 1:
             raise ValueError(f"--batch-size {cfg.batch_size}: must be at least 1")
+        set_precision(self.model, cfg.precision)
+        if cfg.precision == "bf16" and not cpu_has_bf16():
+            print(f"{cfg.model}: warning: this CPU reports no AMX / AVX-512 BF16; --precision bf16 "
+                  "will be emulated and slower than fp32", file=sys.stderr, flush=True)
         self.grow_plan = parse_grow(cfg.grow, self.model)
         resumed = last.exists() and not cfg.fresh
         if not resumed:
@@ -398,7 +406,8 @@ class Trainer:
         print(f"{cfg.model}: {sum(p.numel() for p in self.model.parameters()):,} parameters, "
               f"{macs(self.model):,} MACs/patch; dataset {cfg.dataset} v{self.ds.version}"
               + (f" + {cfg.mix} v{self.mix.version} (half)" if self.mix is not None else "") + "; "
-              f"{cfg.samples_per_epoch:,} samples/epoch, batch {cfg.batch_size}, threads {cfg.threads}; "
+              f"{cfg.samples_per_epoch:,} samples/epoch, batch {cfg.batch_size}, threads {cfg.threads}, "
+              f"precision {cfg.precision}; "
               f"curriculum {self.curriculum.describe()}; work {self.work}"
               + (f"; resuming at epoch {st.epoch} step {st.step}" if st.epoch or st.step else ""), flush=True)
         while st.epoch < cfg.epochs:
