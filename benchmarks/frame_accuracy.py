@@ -37,7 +37,7 @@ import itertools
 
 import numpy as np
 
-from markerbench.frame_metrics import FrameMatches, choose_frame_threshold, match_frame, pr_curve, average_precision
+from markerbench.scoring.frame_metrics import FrameMatches, choose_frame_threshold, match_frame, pr_curve, average_precision
 from markerbench_hsmt4ft.frame_detector import decode_map, shipped_frame_detectors
 from markerbench_hsmt4ft.frame_scenes import random_frame
 from markerbench_hsmt4ft.onnx_detector import shipped_detectors

@@ -25,12 +25,12 @@ import time
 
 import numpy as np
 
-from markerbench.synthetic.datasets import SyntheticEasy, SyntheticMedium
-from markerbench.synthetic.distributions import sample_easy
-from markerbench.synthetic.hard_datasets import SyntheticBayer, SyntheticHard
-from markerbench.synthetic.negatives import crop_photos
-from markerbench.synthetic.reference import render_reference
-from markerbench.synthetic.render import render_batch
+from markerbench.datasets.synthetic.datasets import SyntheticEasy, SyntheticMedium
+from markerbench.datasets.synthetic.distributions import sample_easy
+from markerbench.datasets.synthetic.hard_datasets import SyntheticBayer, SyntheticHard
+from markerbench.datasets.synthetic.negatives import crop_photos
+from markerbench.datasets.synthetic.reference import render_reference
+from markerbench.datasets.synthetic.render import render_batch
 
 AUTHORS_RATE = 525.0  # patches/s, cairosvg, quoted
 BLOCK = 1000

@@ -21,8 +21,8 @@ import cv2
 import numpy as np
 
 import markerbench
-from markerbench.tracking.run import tune_threshold
-from markerbench.tracking.tracker import Tracker, TrackerConfig, scene_from_dataset
+from markerbench.workflows.tracking.run import tune_threshold
+from markerbench.workflows.tracking.tracker import Tracker, TrackerConfig, scene_from_dataset
 
 
 def main() -> None:

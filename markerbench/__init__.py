@@ -4,11 +4,11 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from .dataset import Chunk, Dataset, Sample
-from .detector import Detections, Detector, OracleDetector
-from .errors import MarkerbenchError, UsageError
-from .hookspecs import hookimpl
-from .options import Option
+from markerbench.dataset import Chunk, Dataset, Sample
+from markerbench.detector import Detections, Detector, OracleDetector
+from markerbench.errors import MarkerbenchError, UsageError
+from markerbench.hookspecs import hookimpl
+from markerbench.options import Option
 
 __all__ = [
     "Chunk", "Dataset", "Detections", "Detector", "MarkerbenchError", "Option", "OracleDetector",
@@ -18,20 +18,20 @@ __all__ = [
 
 def get_detector(name: str, **options):  # noqa: ANN201 - re-exported API
     """Build the detector registered as ``name`` with keyword options."""
-    from .plugins import get_registry
+    from markerbench.plugins import get_registry
 
     return get_registry().build_detector(name, **options)
 
 
 def get_dataset(name: str, seed: int | None = None, **options):  # noqa: ANN201
     """Build the dataset registered as ``name`` (``seed`` None = the standard seed)."""
-    from .plugins import get_registry
+    from markerbench.plugins import get_registry
 
     return get_registry().build_dataset(name, seed=seed, **options)
 
 
 def run(*args, **kwargs):  # noqa: ANN201
     """Run detectors on a dataset; see :func:`markerbench.api.run`."""
-    from .api import run as _run
+    from markerbench.api import run as _run
 
     return _run(*args, **kwargs)

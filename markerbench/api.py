@@ -11,20 +11,20 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from . import __version__, environment
-from .dataset import Dataset
-from .detector import Detector
-from .errors import UsageError
-from .metrics import DEFAULT_RADIUS_PX, PatchScorer, choose_threshold
-from .plugins import Registry, get_registry
-from .predictions import cache_name, read_chunks
-from . import fairness
-from .results import Results, ensure_writable
-from .tuning import with_tuned
-from .variants import row_key
-from .frame_runner import evaluate_frames
-from .runner import TIMING_WHERE, RunSettings, concat, evaluate, positives_only
-from .throughput import DEFAULT_ROUNDS, TIMING_MODES, choose_baseline, time_rows
+from markerbench import __version__, environment
+from markerbench.dataset import Dataset
+from markerbench.detector import Detector
+from markerbench.errors import UsageError
+from markerbench.scoring.metrics import DEFAULT_RADIUS_PX, PatchScorer, choose_threshold
+from markerbench.plugins import Registry, get_registry
+from markerbench.running.predictions import cache_name, read_chunks
+from markerbench.scoring import fairness
+from markerbench.results import Results, ensure_writable
+from markerbench.workflows.tuning import with_tuned
+from markerbench.running.variants import row_key
+from markerbench.running.frame_runner import evaluate_frames
+from markerbench.running.runner import TIMING_WHERE, RunSettings, concat, evaluate, positives_only
+from markerbench.running.throughput import DEFAULT_ROUNDS, TIMING_MODES, choose_baseline, time_rows
 
 DEFAULT_DATASET = "synthetic-easy"
 DEFAULT_N = 32000
@@ -93,7 +93,7 @@ def resolve_detectors(spec: str | Sequence[str | Detector] | None, registry: Reg
 def protocol_notes(settings: RunSettings, dataset_name: str, mode: str = "patch") -> dict[str, str]:
     """The protocol block of every report, generated from the run's settings."""
     if mode == "frame":
-        from .frame_runner import FRAME_TIMING_N
+        from markerbench.running.frame_runner import FRAME_TIMING_N
 
         return {
             "matching_radius_px": settings.radius,
@@ -143,7 +143,7 @@ def _patch_timing_note(settings: RunSettings) -> str:
 
 def _progress_factory(enabled: bool | None):
     if enabled is False:
-        from .runner import _no_progress
+        from markerbench.running.runner import _no_progress
 
         return _no_progress
     from tqdm.auto import tqdm
@@ -243,7 +243,7 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
     accuracy = replace(settings, fps=settings.fps and ds.mode == "frame")
     pred_dir = out_path / "predictions" if out_path is not None else None
     make_bar = _progress_factory(progress)
-    from .executors import make_executor, run_sharded
+    from markerbench.running.executors import make_executor, run_sharded
 
     ex = make_executor(executor, address)
     try:

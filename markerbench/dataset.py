@@ -7,8 +7,8 @@ from typing import Any, ClassVar, Iterator, Mapping
 
 import numpy as np
 
-from .errors import UsageError
-from .options import Option, resolve_options
+from markerbench.errors import UsageError
+from markerbench.options import Option, resolve_options
 
 SPLITS = ("train", "tune", "test")
 # Disjoint seed streams per split: SeedSequence((seed, SPLIT_KEYS[split], block)).

@@ -12,8 +12,8 @@ from typing import Any, ClassVar, Mapping, Sequence
 
 import numpy as np
 
-from .errors import DetectorError
-from .options import Option, resolve_options
+from markerbench.errors import DetectorError
+from markerbench.options import Option, resolve_options
 
 MODES = frozenset({"patch", "frame"})
 

@@ -46,7 +46,7 @@ def collect(threads: int | None, plugins: list[dict[str, str]], pm: Any = None) 
     import cv2
     import numpy as np
 
-    from . import __version__
+    from markerbench import __version__
 
     info: dict[str, Any] = {
         "markerbench": __version__,

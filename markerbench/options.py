@@ -11,7 +11,7 @@ import difflib
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
-from .errors import UsageError
+from markerbench.errors import UsageError
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from .errors import DatasetError
+from markerbench.errors import DatasetError
 
 
 def data_dir() -> Path:

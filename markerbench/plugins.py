@@ -19,15 +19,15 @@ from typing import Any, Iterable
 
 import pluggy
 
-from . import __version__, hookspecs
-from .dataset import Dataset
-from .detector import MODES, Detector
-from .errors import DuplicateNameError, PluginLoadError, UsageError
+from markerbench import __version__, hookspecs
+from markerbench.dataset import Dataset
+from markerbench.detector import MODES, Detector
+from markerbench.errors import DuplicateNameError, PluginLoadError, UsageError
 
 ENTRY_POINT_GROUP = "markerbench"
-BUILTIN_PLUGINS = ("markerbench.builtin_datasets", "markerbench.commands_compare", "markerbench.commands_sweep",
-                   "markerbench.commands_reference", "markerbench.tuning_command", "markerbench.user_datasets",
-                   "markerbench.tracking.command")
+BUILTIN_PLUGINS = ("markerbench.datasets.builtin", "markerbench.commands.compare", "markerbench.commands.sweep",
+                   "markerbench.commands.reference", "markerbench.commands.tune", "markerbench.datasets.user",
+                   "markerbench.commands.track")
 DISABLE_AUTOLOAD_ENV = "MARKERBENCH_DISABLE_PLUGIN_AUTOLOAD"
 NAME_RE = re.compile(r"^[a-z0-9]+(-[a-z0-9]+)*$")
 
@@ -62,7 +62,7 @@ class Registry:
 
     def dataset_entry(self, name: str) -> Entry:
         """The entry of a dataset name; ``folder:PATH`` / ``video:PATH`` give the ``folder`` / ``video`` entry."""
-        from .user_datasets import split_selector
+        from markerbench.datasets.user import split_selector
 
         kind, _ = split_selector(name)
         return self._lookup("dataset", self.datasets, kind or name)
@@ -72,7 +72,7 @@ class Registry:
 
     def build_dataset(self, name: str, seed: int | None = None, **options: Any) -> Dataset:
         """Build a dataset by name; ``folder:PATH`` / ``video:PATH`` build the user-data kinds with ``path=PATH``."""
-        from .user_datasets import split_selector
+        from markerbench.datasets.user import split_selector
 
         kind, path = split_selector(name)
         if kind is not None:

@@ -9,8 +9,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .errors import UsageError
-from .io import atomic_write_json, atomic_write_bytes
+from markerbench.errors import UsageError
+from markerbench.io import atomic_write_json, atomic_write_bytes
 
 DESIGN_COLUMNS = ("detector", "dataset", "split", "n_samples", "n_positive", "rmse_px", "rmse_axis_px",
                   "median_err_px", "p95_err_px", "precision", "recall", "f1", "accuracy", "threshold",
@@ -56,7 +56,7 @@ class Results:
 
     def write(self, out: str | Path) -> Path:
         """Write results.json, results.csv, report.md, report.html and plots/ into ``out``."""
-        from .report import write_reports
+        from markerbench.reporting import write_reports
 
         out = Path(out)
         ensure_writable(out)

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from markerbench.cli import main
+from markerbench.commands.cli import main
 
 
 def test_list_json(registry, capsys):

@@ -9,8 +9,8 @@ import shutil
 import pytest
 
 import markerbench
-from markerbench.cli import main
-from markerbench.compare import Tolerances, compare, environment_diff
+from markerbench.commands.cli import main
+from markerbench.workflows.compare import Tolerances, compare, environment_diff
 
 
 def _run(out, fps=True):
@@ -134,7 +134,7 @@ def _halve_ratio(row):
 
 
 def test_confirm_fps_keeps_only_reproduced_throughput_regressions(base_dir):
-    from markerbench.compare import confirm_fps
+    from markerbench.workflows.compare import confirm_fps
 
     doc = json.loads((base_dir / "results.json").read_text())
     new = copy.deepcopy(doc)

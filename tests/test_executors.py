@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import markerbench
-from markerbench.executors import LocalExecutor, ShardSource, iter_range
+from markerbench.running.executors import LocalExecutor, ShardSource, iter_range
 
 KW = dict(detectors="shi-tomasi,corner-subpix,corner-subpix-oracle", dataset="synthetic-easy", n=400, tune_n=200,
           chunk_size=100, fps=False, progress=False)
@@ -50,8 +50,8 @@ def test_failed_shard_is_a_failed_row(registry):
 
 def test_dask_local_cluster_gives_the_same_results_as_local(tmp_path):
     distributed = pytest.importorskip("distributed")
-    from markerbench.executors import DaskExecutor
-    from markerbench.sweep import run_sweep
+    from markerbench.running.executors import DaskExecutor
+    from markerbench.workflows.sweep import run_sweep
 
     local = markerbench.run(**KW)
     sweep_kw = dict(detectors="shi-tomasi,corner-subpix", vary=[("blur", [0.0, 2.0]), ("noise", [0.0, 20.0])],

@@ -11,11 +11,11 @@ import pytest
 import fake_plugins
 import markerbench
 from markerbench import Option, hookimpl
-from markerbench.cli import main
+from markerbench.commands.cli import main
 from markerbench.plugins import build_registry, set_registry
-from markerbench.predictions import PATCH_DTYPE
-from markerbench.tuning import RecordingDataset, candidates, load_options, tune
-from markerbench.uncertainty import _Row, bootstrap, compare
+from markerbench.running.predictions import PATCH_DTYPE
+from markerbench.workflows.tuning import RecordingDataset, candidates, load_options, tune
+from markerbench.scoring.uncertainty import _Row, bootstrap, compare
 
 
 class TunableBrightest(fake_plugins.BrightestPixel):
@@ -111,7 +111,7 @@ def test_run_with_options_file_gives_default_and_tuned_rows(reg, tmp_path):
 def test_bootstrap_intervals_contain_the_estimate_and_are_seeded(reg, tmp_path):
     import copy
 
-    from markerbench.uncertainty import add_uncertainty
+    from markerbench.scoring.uncertainty import add_uncertainty
 
     out = tmp_path / "easy"
     res = markerbench.run(detectors="brightest-pixel,harris", dataset="synthetic-easy", n=400, tune_n=100,

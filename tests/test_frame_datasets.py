@@ -10,15 +10,15 @@ import cv2
 import numpy as np
 import pytest
 
-from markerbench import builtin_datasets
+from markerbench.datasets import builtin as builtin_datasets
 from markerbench.dataset import SPLITS
 from markerbench.errors import UsageError
-from markerbench.synthetic import charuco_frames as cf
-from markerbench.synthetic.charuco_frames import CharucoSynthetic, board_coverage, board_model, make_board
-from markerbench.synthetic.datasets import checksums, manifest_path
-from markerbench.synthetic.secchi_frames import CHECKSUM_N, MARGIN_PX, SecchiFrames
+from markerbench.datasets.synthetic import charuco_frames as cf
+from markerbench.datasets.synthetic.charuco_frames import CharucoSynthetic, board_coverage, board_model, make_board
+from markerbench.datasets.synthetic.datasets import checksums, manifest_path
+from markerbench.datasets.synthetic.secchi_frames import CHECKSUM_N, MARGIN_PX, SecchiFrames
 
-REGEN = ("regenerate with: python -m markerbench.synthetic.secchi_frames / .charuco_frames "
+REGEN = ("regenerate with: python -m markerbench.datasets.synthetic.secchi_frames / .charuco_frames "
          "(and bump the version if bytes changed)")
 CLASSES = [SecchiFrames, CharucoSynthetic]
 

@@ -12,7 +12,7 @@ import pytest
 import markerbench
 from markerbench.dataset import Chunk, Dataset, block_rng
 from markerbench.detector import Detections, Detector
-from markerbench.frame_metrics import (FrameMatches, FrameScorer, average_precision, choose_frame_threshold,
+from markerbench.scoring.frame_metrics import (FrameMatches, FrameScorer, average_precision, choose_frame_threshold,
                                        match_frame, pr_curve)
 from markerbench.plugins import build_registry
 from markerbench.hookspecs import hookimpl
@@ -138,7 +138,7 @@ def test_frame_defaults_are_frames_not_patches() -> None:
 
 def test_each_detector_is_scored_on_the_truth_it_detects() -> None:
     """charuco-synthetic holds chessboard and ArUco corners: marker-corner detectors get the latter."""
-    from markerbench.synthetic.charuco_frames import CharucoSynthetic
+    from markerbench.datasets.synthetic.charuco_frames import CharucoSynthetic
 
     ds = CharucoSynthetic()
     aruco_view = ds.for_target("marker-corner")

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from markerbench.metrics import HIST_BIN_PX, PatchPredictions, PatchScorer, choose_threshold
+from markerbench.scoring.metrics import HIST_BIN_PX, PatchPredictions, PatchScorer, choose_threshold
 
 
 def preds(rows):
@@ -66,7 +66,7 @@ def test_error_sample_is_bounded_for_long_runs():
     for _ in range(5):
         gt = np.zeros((n, 2))
         s.update(PatchPredictions(np.ones(n, bool), gt, np.ones(n, bool), gt + 0.1, np.ones(n)))
-    from markerbench.metrics import KEEP_MAX
+    from markerbench.scoring.metrics import KEEP_MAX
 
     assert KEEP_MAX <= s.errors_sample().size <= 2 * KEEP_MAX
     assert s.result()["n_tp"] == 5 * n

@@ -3,9 +3,9 @@
 import numpy as np
 
 from markerbench import Detections, Detector
-from markerbench import peak
-from markerbench.report.tables import gflops_note
-from markerbench.runner import effective_gflops
+from markerbench.running import peak
+from markerbench.reporting.tables import gflops_note
+from markerbench.running.runner import effective_gflops
 
 
 class _Net(Detector):

@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from markerbench.report import write_reports
-from markerbench.report.tables import DESIGN_COLUMNS
+from markerbench.reporting import write_reports
+from markerbench.reporting.tables import DESIGN_COLUMNS
 
 ERROR_TEXT = "DetectorError: sift returned non-finite coordinates | on sample 17"
 
@@ -167,8 +167,8 @@ def test_plots_are_deterministic(tmp_path, results, errors):
 
 
 def test_number_formatting():
-    from markerbench.report import fmt
-    from markerbench.report.markdown import escape
+    from markerbench.reporting import fmt
+    from markerbench.reporting.markdown import escape
 
     assert fmt.rmse(0.0861) == "0.0861" and fmt.rmse(0.75) == "0.750" and fmt.rmse(None) == "—"
     assert fmt.ratio(0.99) == "0.990" and fmt.fps(47944.4) == "47,944" and fmt.threshold(96.8123) == "96.81"

@@ -7,7 +7,7 @@ import json
 import pytest
 
 import markerbench
-from markerbench.cli import main
+from markerbench.commands.cli import main
 from markerbench.errors import UsageError
 
 KW = dict(dataset="synthetic-easy", n=100, tune_n=60, timing_n=32, progress=False, bootstrap=0)
@@ -65,7 +65,7 @@ def test_sequential_timing_has_no_paired_ratios():
 
 
 def test_sharded_runs_are_timed_the_same_way():
-    from markerbench.executors import LocalExecutor
+    from markerbench.running.executors import LocalExecutor
 
     class Sharded(LocalExecutor):  # in-process, but api.run takes the sharded path for any non-local name
         name = "local-sharded"

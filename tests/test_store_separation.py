@@ -11,18 +11,18 @@ import cv2
 import numpy as np
 import pytest
 
-from markerbench import builtin_datasets
+from markerbench.datasets import builtin as builtin_datasets
 from markerbench.dataset import SPLITS, block_rng
 from markerbench.errors import UsageError
-from markerbench.synthetic import store_scene as sc
-from markerbench.synthetic.store_render import coverage, distort, undistort_pixels
-from markerbench.synthetic.store_separation import (
+from markerbench.datasets.synthetic import store_scene as sc
+from markerbench.datasets.synthetic.store_render import coverage, distort, undistort_pixels
+from markerbench.datasets.synthetic.store_separation import (
     CHECKSUM_FRAMES, StoreSeparation, frame_checksums, manifest_path,
 )
 
 SMALL = {"width": 320, "height": 256}
 CLEAN = {"noise": 0.0, "exposure_s": 0.0}
-REGEN = "regenerate with: python -m markerbench.synthetic.store_separation (and bump the version if bytes changed)"
+REGEN = "regenerate with: python -m markerbench.datasets.synthetic.store_separation (and bump the version if bytes changed)"
 # Frames 0 and 5 of the test split, seed 0, 320x256, default options.
 PINNED = {"images_sha256": "821f8fcd154eca97eacfa5b71dba501ccfcaa73841a5147ea4ea4a67ee68a74a",
           "points_sha256": "5a9458587b652e4809bd05a16fccff5d0aeb9803c6ab6dca48a3502841cf4ece"}
@@ -327,9 +327,9 @@ def test_polygon_coverage_is_exact():
 
 def test_supersampled_sticker_matches_the_exact_box_filter_renderer():
     """A frontal sticker through a distortion-free lens is the patch renderer's Secchi disk."""
-    from markerbench.synthetic.geometry import MarkerParams
-    from markerbench.synthetic.render import render_batch
-    from markerbench.synthetic.store_render import Lens, marker_homography, marker_samples, pool
+    from markerbench.datasets.synthetic.geometry import MarkerParams
+    from markerbench.datasets.synthetic.render import render_batch
+    from markerbench.datasets.synthetic.store_render import Lens, marker_homography, marker_samples, pool
 
     f = 100.0
     lens = Lens(np.array([[f, 0, 11.5], [0, f, 11.5], [0, 0, 1.0]]), np.zeros(5), 24, 24)

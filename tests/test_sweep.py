@@ -7,19 +7,19 @@ import json
 import numpy as np
 import pytest
 
-from markerbench.cli import main
+from markerbench.commands.cli import main
 from markerbench.dataset import SPLITS
 from markerbench.errors import UsageError
-from markerbench.synthetic.controlled import NUISANCES, SyntheticControlled, gaussian_blur
-from markerbench.synthetic.datasets import BLOCK_SIZE, checksums, manifest_path
-from markerbench.sweep import crossing, parse_vary, points, run_sweep
+from markerbench.datasets.synthetic.controlled import NUISANCES, SyntheticControlled, gaussian_blur
+from markerbench.datasets.synthetic.datasets import BLOCK_SIZE, checksums, manifest_path
+from markerbench.workflows.sweep import crossing, parse_vary, points, run_sweep
 
 
 def test_controlled_bytes_match_the_manifest():
     stored = json.loads(manifest_path(SyntheticControlled).read_text())
     for split in SPLITS:
         got = checksums(SyntheticControlled().iter_chunks(split, BLOCK_SIZE), 0)
-        assert got == stored["checksums"][split], "regenerate: python -m markerbench.synthetic.controlled"
+        assert got == stored["checksums"][split], "regenerate: python -m markerbench.datasets.synthetic.controlled"
     assert stored == json.loads(json.dumps(SyntheticControlled().manifest()))
 
 

@@ -7,17 +7,17 @@ import json
 import numpy as np
 import pytest
 
-from markerbench import builtin_datasets
+from markerbench.datasets import builtin as builtin_datasets
 from markerbench.dataset import SPLITS
 from markerbench.errors import DatasetError, UsageError
-from markerbench.synthetic import negatives
-from markerbench.synthetic.datasets import (
+from markerbench.datasets.synthetic import negatives
+from markerbench.datasets.synthetic.datasets import (
     BLOCK_SIZE, KIND_CONSTANT, KIND_PHOTO, KIND_POSITIVE, SyntheticEasy, SyntheticMedium, checksums,
     manifest_path,
 )
 
 CLASSES = [SyntheticEasy, SyntheticMedium]
-REGEN = "regenerate with: python -m markerbench.synthetic.datasets (and bump the version if bytes changed)"
+REGEN = "regenerate with: python -m markerbench.datasets.synthetic.datasets (and bump the version if bytes changed)"
 
 
 def collect(ds, split, n, chunk_size=None):

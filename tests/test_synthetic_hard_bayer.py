@@ -7,15 +7,15 @@ import json
 import numpy as np
 import pytest
 
-from markerbench import builtin_datasets
+from markerbench.datasets import builtin as builtin_datasets
 from markerbench.dataset import SPLITS
-from markerbench.synthetic import bayer, hard
-from markerbench.synthetic.datasets import BLOCK_SIZE, KIND_CONSTANT, KIND_PHOTO, KIND_POSITIVE, manifest_path
-from markerbench.synthetic.geometry import MarkerParams
-from markerbench.synthetic.hard_datasets import SyntheticBayer, SyntheticHard
+from markerbench.datasets.synthetic import bayer, hard
+from markerbench.datasets.synthetic.datasets import BLOCK_SIZE, KIND_CONSTANT, KIND_PHOTO, KIND_POSITIVE, manifest_path
+from markerbench.datasets.synthetic.geometry import MarkerParams
+from markerbench.datasets.synthetic.hard_datasets import SyntheticBayer, SyntheticHard
 
 CLASSES = [SyntheticHard, SyntheticBayer]
-REGEN = "regenerate with: python -m markerbench.synthetic.datasets (and bump the version if bytes changed)"
+REGEN = "regenerate with: python -m markerbench.datasets.synthetic.datasets (and bump the version if bytes changed)"
 COMMON_META = {"x", "y", "sx", "sy", "r1_deg", "r2_deg", "dark", "bright", "background", "contrast", "noise",
                "negative_kind", "photo", "tint_red", "tint_blue"}
 HARD_META = COMMON_META | {"confidence", "blur", "gradient", "gradient_angle_deg", "foreshortening", "payload_x",

@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from markerbench.synthetic.distributions import gradient_overlay, sample_easy, sample_medium
-from markerbench.synthetic.geometry import MarkerParams
-from markerbench.synthetic.reference import render_reference
-from markerbench.synthetic.render import apply_gradient, render_batch
+from markerbench.datasets.synthetic.distributions import gradient_overlay, sample_easy, sample_medium
+from markerbench.datasets.synthetic.geometry import MarkerParams
+from markerbench.datasets.synthetic.reference import render_reference
+from markerbench.datasets.synthetic.render import apply_gradient, render_batch
 
 SHAPE = (24, 24)
 

@@ -13,9 +13,9 @@ from markerbench.dataset import Chunk, Dataset, block_rng
 from markerbench.detector import Detections, Detector
 from markerbench.hookspecs import hookimpl
 from markerbench.plugins import build_registry
-from markerbench.tracking import Pose, Tracker, TrackerConfig, TrackingScorer, track
-from markerbench.tracking.pose import rotation_error_deg, solve_pose
-from markerbench.tracking.tracker import FrameOutput, associate
+from markerbench.workflows.tracking import Pose, Tracker, TrackerConfig, TrackingScorer, track
+from markerbench.workflows.tracking.pose import rotation_error_deg, solve_pose
+from markerbench.workflows.tracking.tracker import FrameOutput, associate
 
 K = np.array([[300.0, 0, 160.2], [0, 300.0, 120.3], [0, 0, 1]])  # off-centre: no rounding ties
 LAYOUT = np.array([[x, y, 0.0] for x in (-0.2, 0.0, 0.2) for y in (-0.1, 0.1)])  # 6 markers on a plate

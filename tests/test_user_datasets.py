@@ -13,13 +13,13 @@ import pytest
 import markerbench
 from markerbench.detector import Detections, Detector
 from markerbench.errors import DatasetError, UsageError
-from markerbench.folder_dataset import FolderDataset
+from markerbench.datasets.folder import FolderDataset
 from markerbench.hookspecs import hookimpl
 from markerbench.options import Option
 from markerbench.plugins import build_registry
-from markerbench.report.dataset_notes import dataset_notes
-from markerbench.user_datasets import real_dataset_classes
-from markerbench.video_dataset import VideoDataset
+from markerbench.reporting.dataset_notes import dataset_notes
+from markerbench.datasets.user import real_dataset_classes
+from markerbench.datasets.video import VideoDataset
 
 H, W = 40, 60
 # Image i has dots at these integer centres (origin at the centre of the top-left pixel).
@@ -304,7 +304,7 @@ def test_video_validation(tmp_path):
 # -- registry, datasets/real/, CLI ------------------------------------------------------------------
 
 def test_prefix_resolves_through_the_registry(tmp_path, capsys):
-    from markerbench.cli import main
+    from markerbench.commands.cli import main
 
     root = make_folder(tmp_path / "d")
     reg = build_registry(load_entrypoints=False)
@@ -342,7 +342,7 @@ def test_real_datasets_are_registered_by_name(tmp_path, monkeypatch):
 
 
 def test_cli_strict_on_a_broken_folder_exits_2(registry, tmp_path, capsys):
-    from markerbench.cli import main
+    from markerbench.commands.cli import main
 
     root = make_folder(tmp_path / "d")
     _edit_csv(root, 3, "img0.png,abc,12,1")
@@ -368,7 +368,7 @@ class BlobCentroids(Detector):
 
 
 def test_folder_run_end_to_end(tmp_path):
-    pytest.importorskip("markerbench.frame_runner")
+    pytest.importorskip("markerbench.running.frame_runner")
     root = make_folder(tmp_path / "d", meta={"name": "dots", "reference": {"method": "drawn", "fit_residual_px": 0}})
     (root / "img7.png").write_bytes(b"broken")  # one bad image: skipped, counted, reported
     res = markerbench.run(detectors=[BlobCentroids()], dataset=f"folder:{root}", n=100, tune_n=100, fps=False,

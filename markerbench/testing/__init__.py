@@ -1,6 +1,6 @@
 """Test kit for plugin authors: the detector contract as a test class and as checks."""
 
-from .checks import CHECKS, CheckResult, frame_scene, marker_images, run_checks
-from .contract import DetectorContract
+from markerbench.testing.checks import CHECKS, CheckResult, frame_scene, marker_images, run_checks
+from markerbench.testing.contract import DetectorContract
 
 __all__ = ["CHECKS", "CheckResult", "DetectorContract", "frame_scene", "marker_images", "run_checks"]

@@ -19,10 +19,10 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from ..detector import Detections, Detector, validate_detections
-from ..synthetic.geometry import MarkerParams
-from ..synthetic.reference import render_reference
-from ..synthetic.render import render_batch
+from markerbench.detector import Detections, Detector, validate_detections
+from markerbench.datasets.synthetic.geometry import MarkerParams
+from markerbench.datasets.synthetic.reference import render_reference
+from markerbench.datasets.synthetic.render import render_batch
 
 #: Known sub-pixel centres (x, y) in markerbench's convention (origin at the centre of
 #: the top-left pixel); their phases cover the pixel so a detector with a half-pixel

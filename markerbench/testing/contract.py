@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from typing import Any, ClassVar
 
-from ..detector import Detector
-from .checks import run_check
+from markerbench.detector import Detector
+from markerbench.testing.checks import run_check
 
 
 class DetectorContract:
@@ -20,7 +20,7 @@ class DetectorContract:
     detector_options: ClassVar[dict[str, Any]] = {}
 
     def make_detector(self) -> Detector:
-        from .. import get_detector
+        from markerbench import get_detector
 
         return get_detector(self.detector_name, **self.detector_options)
 

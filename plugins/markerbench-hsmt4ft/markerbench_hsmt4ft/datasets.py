@@ -22,10 +22,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from markerbench.synthetic import distributions as dist
-from markerbench.synthetic.datasets import SyntheticEasy
-from markerbench.synthetic.hard_datasets import SyntheticBayer
-from markerbench.synthetic.geometry import MarkerParams
+from markerbench.datasets.synthetic import distributions as dist
+from markerbench.datasets.synthetic.datasets import SyntheticEasy
+from markerbench.datasets.synthetic.hard_datasets import SyntheticBayer
+from markerbench.datasets.synthetic.geometry import MarkerParams
 
 #: The background's range, grey levels (the rest of the distribution is synthetic-easy's).
 BACKGROUND_RANGE = (0.0, 255.0)

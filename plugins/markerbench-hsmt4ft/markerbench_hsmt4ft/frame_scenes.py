@@ -3,7 +3,7 @@
 For the whole-frame detectors' tests, the export's accuracy figures and the throughput
 benchmark (numpy + markerbench's exact box-filter renderer; no torch).
 
-Every marker is rendered into the full frame by ``markerbench.synthetic.render_batch``
+Every marker is rendered into the full frame by ``markerbench.datasets.synthetic.render_batch``
 twice, over a background of 0 and of 255: the difference is the marker's exact pixel
 coverage, so it is composited exactly over any background (a constant grey or a crop of
 one of the negative photos). Markers do not overlap and their centres keep
@@ -19,8 +19,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from markerbench.synthetic.geometry import MarkerParams
-from markerbench.synthetic.render import render_batch
+from markerbench.datasets.synthetic.geometry import MarkerParams
+from markerbench.datasets.synthetic.render import render_batch
 
 
 def place_markers(rng: np.random.Generator, shape: tuple[int, int], n: int, radius: tuple[float, float],
@@ -80,7 +80,7 @@ def random_frame(rng: np.random.Generator, shape: tuple[int, int] = (120, 160), 
                           r2=rng.uniform(0, np.pi, k), dark=dark, bright=bright, background=np.zeros(k))
     h, w = shape
     if background == "photo":
-        from markerbench.synthetic.negatives import _sources
+        from markerbench.datasets.synthetic.negatives import _sources
 
         src = _sources()[int(rng.integers(len(_sources())))]
         reps = (-(-h // src.shape[0]), -(-w // src.shape[1]))

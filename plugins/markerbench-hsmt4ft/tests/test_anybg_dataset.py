@@ -59,7 +59,7 @@ def test_bayer_variant_keeps_bayers_markers_and_mosaic_and_redraws_the_backgroun
 
 @pytest.mark.parametrize("cls_name", ["SyntheticEasyAnyBackground", "SyntheticBayerAnyBackground"])
 def test_bytes_match_the_committed_manifest(cls_name):
-    from markerbench.synthetic.datasets import BLOCK_SIZE, checksums
+    from markerbench.datasets.synthetic.datasets import BLOCK_SIZE, checksums
     from markerbench_hsmt4ft import datasets
 
     cls = getattr(datasets, cls_name)

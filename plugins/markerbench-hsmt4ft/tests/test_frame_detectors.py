@@ -1,7 +1,7 @@
 """The whole-frame detectors (paper Sec. III-E, Fig. 7): accuracy on rendered frames, NMS, sizes, ONNX vs torch.
 
 Frames come from ``frame_scenes.random_frame``: markers rendered exactly (box filter,
-markerbench.synthetic.render_batch) into the frame at known sub-pixel centres.
+markerbench.datasets.synthetic.render_batch) into the frame at known sub-pixel centres.
 """
 
 import json
@@ -306,7 +306,7 @@ def test_export_frame_regenerates_from_the_checkpoint(tmp_path):
 
 
 def test_export_frame_command_for_the_valid_conv_stacks(capsys):
-    from markerbench.cli import build_parser
+    from markerbench.commands.cli import build_parser
 
     args = build_parser().parse_args(["export", "hsmt4ft", "--frame"])
     assert args.frame and args.frame_stride == 2

@@ -224,7 +224,7 @@ def test_train_without_torch_says_how_to_install(monkeypatch, capsys):
 
 
 def test_commands_are_registered():
-    from markerbench.cli import build_parser
+    from markerbench.commands.cli import build_parser
 
     p = build_parser()
     args = p.parse_args(["train", "hsmt4ft", "--epochs", "3", "--resume"])

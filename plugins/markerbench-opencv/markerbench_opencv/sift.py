@@ -4,7 +4,7 @@ SIFT's difference-of-Gaussians keypoints do not sit on an X-corner's centre (the
 of a symmetric X-corner vanishes there) but on its four sectors, which is why the paper's
 SIFT row is off by ~2.7 px: the notebook averaged the keypoint positions. Here every
 keypoint is matched to the nearest descriptor of a bank of template markers rendered with
-markerbench.synthetic.reference.render_reference, whose centres are known. A matched
+markerbench.datasets.synthetic.reference.render_reference, whose centres are known. A matched
 keypoint then votes for the centre: the template keypoint's offset to its centre, in that
 keypoint's scale and orientation frame, carried over to the image keypoint's frame (a
 generalised Hough vote). The votes are clustered; the best cluster's weighted mean is the
@@ -24,8 +24,8 @@ import cv2
 import numpy as np
 
 from markerbench import Detections, Detector, Option
-from markerbench.synthetic.geometry import MarkerParams
-from markerbench.synthetic.reference import render_reference
+from markerbench.datasets.synthetic.geometry import MarkerParams
+from markerbench.datasets.synthetic.reference import render_reference
 
 from ._common import as_gray_u8
 

@@ -20,7 +20,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from markerbench.synthetic.negatives import crop_photos  # noqa: E402
+from markerbench.datasets.synthetic.negatives import crop_photos  # noqa: E402
 from markerbench.testing.checks import FRAME_CENTRES, frame_scene  # noqa: E402
 from markerbench_opencv._scene import render_board, render_warped  # noqa: E402
 from markerbench_opencv.frame_subpix import HarrisSubpix, ShiTomasiSubpix  # noqa: E402

@@ -1,6 +1,6 @@
 """Quick accuracy / separation / speed check of the OpenCV detectors (not part of the test suite).
 
-Positives: the paper's easy distribution rendered with markerbench.synthetic.reference
+Positives: the paper's easy distribution rendered with markerbench.datasets.synthetic.reference
 (centre U(3.5, 19.5), sx, sy U(8, 30), r1, r2 U(0, pi), dark U(0, 90), bright = dark +
 U(60, 165), background = dark + U(0, 60)), plus the notebook's uniform noise of amplitude
 U(0, 0.01) x 255, rounded to uint8. Negatives: random 24x24 crops of the OpenCV sample
@@ -25,8 +25,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))  # markerbench_opencv, if not installed
 sys.path.insert(1, os.path.join(HERE, "..", "..", ".."))  # markerbench, if not installed
 
-from markerbench.synthetic.geometry import MarkerParams  # noqa: E402
-from markerbench.synthetic.reference import render_reference  # noqa: E402
+from markerbench.datasets.synthetic.geometry import MarkerParams  # noqa: E402
+from markerbench.datasets.synthetic.reference import render_reference  # noqa: E402
 
 NEG_DIR = os.path.join(HERE, "..", "..", "..", "..", "shared", "datasets", "real", "opencv_samples_data", "negatives")
 SIZE = 24

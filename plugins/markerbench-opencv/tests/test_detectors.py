@@ -11,8 +11,8 @@ import pytest
 import markerbench
 import markerbench_opencv
 from markerbench import Detections, UsageError
-from markerbench.synthetic.geometry import MarkerParams
-from markerbench.synthetic.reference import render_reference
+from markerbench.datasets.synthetic.geometry import MarkerParams
+from markerbench.datasets.synthetic.reference import render_reference
 from markerbench_opencv.corner_subpix import CornerSubPix, OracleCornerSubPix
 from markerbench_opencv.harris import Harris
 from markerbench_opencv.shi_tomasi import ShiTomasi

@@ -343,8 +343,8 @@ def padding_effect(patch_model: MixedCentroid, frame: nn.Module, n: int = 256, s
     sees the same pixels with their real neighbours. Returns the max and mean of the
     position difference (px) and of |dP|, and each one's RMSE against the truth.
     """
-    from markerbench.synthetic.distributions import sample_easy
-    from markerbench.synthetic.render import render_batch
+    from markerbench.datasets.synthetic.distributions import sample_easy
+    from markerbench.datasets.synthetic.render import render_batch
 
     s = int(frame.stride)
     pad = pad if pad is not None else s * -(-PATCH // s)  # >= 24 and a multiple of the stride

@@ -1,0 +1,106 @@
+"""Frame mode: whole images with many markers streamed through a detector.
+
+Per detector, as in patch mode: (1) the ``tune`` split picks the F1-maximising score
+threshold over every detection, (2) the requested split is scored at that threshold
+(precision, recall, F1, RMSE of matched points) and, threshold-free, by average
+precision and a precision-recall curve, (3) a separate timing pass gives frames/s at
+the frames' own resolution. A detector that raises or returns garbage becomes a failed
+row and the run goes on.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from typing import Any
+
+import numpy as np
+
+from markerbench.dataset import Chunk, Dataset
+from markerbench.detector import Detector
+from markerbench.scoring.frame_metrics import FrameMatches, FrameScorer, choose_frame_threshold, match_frame
+from markerbench.running.runner import (TIMING_WHERE, ProgressFactory, RunSettings, _no_progress, base_row, call_detector, fail_row,
+                     timed_calls)
+from markerbench.running.timing import measure
+
+#: Frames timed per repeat (frames are large; the patch default of 512 would take minutes).
+FRAME_TIMING_N = 24
+FRAME_BATCH = 8
+#: Frames per chunk: whole frames are large, so stream them a few at a time.
+FRAME_CHUNK = 16
+
+
+def chunk_matches(det: Detector, chunk: Chunk, radius: float) -> tuple[FrameMatches, bool]:
+    """Run one chunk of frames through ``det``; match every detection to the truth.
+
+    Returns the matches and whether any frame was matched by id (both sides had ids).
+    """
+    dets = call_detector(det, chunk.images)
+    parts, by_id = [], False
+    for i, d in enumerate(dets):
+        true_ids = None if chunk.ids is None else chunk.ids[i]
+        by_id |= d.ids is not None and true_ids is not None
+        parts.append(match_frame(d.xy, d.score, d.ids, chunk.points[i], true_ids, radius))
+    return FrameMatches.concat(parts), by_id
+
+
+def split_matches(det: Detector, dataset: Dataset, split: str, n: int, settings: RunSettings,
+                  progress: ProgressFactory) -> tuple[FrameMatches, bool]:
+    bar = progress(n, f"{det.name} {split}")
+    parts, by_id = [], False
+    try:
+        for chunk in dataset.iter_chunks(split, n, min(settings.chunk_size, FRAME_CHUNK)):
+            m, ids = chunk_matches(det, chunk, settings.radius)
+            parts.append(m)
+            by_id |= ids
+            bar.update(len(chunk))
+    finally:
+        bar.close()
+    return FrameMatches.concat(parts), by_id
+
+
+def frame_timing_pass(det: Detector, dataset: Dataset, settings: RunSettings) -> dict[str, Any]:
+    """frames/s through detect() one at a time and through detect_batch(), after warm-up."""
+    n = max(1, min(settings.timing_n, FRAME_TIMING_N))
+    chunk = next(dataset.iter_chunks(settings.split, n, n))
+    images = list(chunk.images)
+    bs = int(getattr(det, "batch_size", None) or FRAME_BATCH)
+    single, batched = timed_calls(det, images, None, bs)
+    one = measure(single, len(images), settings.repeats)
+    many = measure(batched, len(images), settings.repeats)
+    sizes = Counter(f"{im.shape[1]}x{im.shape[0]}" for im in images)
+
+    return {"fps_single": one.median, "fps_single_iqr": one.iqr, "fps_batch": many.median,
+            "fps_batch_iqr": many.iqr, "batch_size": bs, "timing_images": len(images),
+            "timing_repeats": one.repeats, "timing_where": TIMING_WHERE, "fps_unit": "frames/s",
+            "frame_size": sizes.most_common(1)[0][0]}
+
+
+def evaluate_frames(det: Detector, plugin: dict[str, str], dataset: Dataset, settings: RunSettings,
+                    progress: ProgressFactory = _no_progress) -> tuple[dict[str, Any], np.ndarray]:
+    """One frame-mode results row (DESIGN schema plus ap, pr_curve, counts) and TP errors."""
+    dataset = dataset.for_target(det.target)  # e.g. ArUco corners for marker-corner detectors
+    row = base_row(det, plugin, dataset, settings)
+    row["mode"] = "frame"
+    row["target"] = det.target
+    if "targets" in dataset.config:
+        row["targets"] = dataset.config["targets"]
+    errors = np.zeros(0)
+    try:
+        det.set_threads(settings.threads)
+        tune, _ = split_matches(det, dataset, "tune", settings.tune_n, settings, progress)
+        threshold, row["tune_f1"] = choose_frame_threshold(tune)
+        row["tune_frames"] = tune.n_frames
+        scorer = FrameScorer(threshold, settings.radius)
+        test, by_id = split_matches(det, dataset, settings.split, settings.n, settings, progress)
+        scorer.update(test)
+        row.update(scorer.result())
+        row["threshold"] = threshold if math.isfinite(threshold) else None
+        row["matched_by_id"] = by_id
+        errors = scorer.errors_sample()
+        if settings.fps:
+            row.update(frame_timing_pass(det, dataset, settings))
+    except Exception as exc:  # a misbehaving detector is a failed row, never a crashed run
+        fail_row(row, exc)
+        errors = np.zeros(0)
+    return row, errors

@@ -1,0 +1,1 @@
+"""markerbench.scoring"""

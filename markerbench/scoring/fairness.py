@@ -1,0 +1,115 @@
+"""What every run adds after its detectors ran: intervals, comparisons, error analysis, protocol notes.
+
+``finish`` is called by :func:`markerbench.api.run` and :func:`markerbench.api.rescore`
+on the results document before it is written.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping
+
+from markerbench.scoring import analysis, uncertainty
+from markerbench.running.variants import display_name
+
+
+def finish(doc: dict[str, Any], out: str | Path | None, dataset: Any = None,
+           bootstrap: int = uncertainty.DEFAULT_RESAMPLES, bootstrap_seed: int = uncertainty.DEFAULT_SEED,
+           analysis_samples: int = analysis.MAX_SAMPLES) -> dict[str, Any]:
+    """Add ``*_ci``, ``comparisons``, ``bootstrap``, ``error_analysis`` and protocol notes to ``doc``."""
+    if out is not None:
+        pred_dir = Path(out) / "predictions"
+        uncertainty.add_uncertainty(doc, pred_dir, bootstrap, bootstrap_seed)
+        if dataset is None:
+            dataset = _dataset_of(doc)
+        if dataset is not None and analysis_samples > 0:
+            analysis.write(out, doc, dataset, analysis_samples)
+    else:
+        doc["bootstrap"] = {"resamples": 0, "skipped": "no output folder, so no predictions cache to resample"}
+    doc.setdefault("protocol", {}).update(extra_protocol_notes(doc))
+    return doc
+
+
+def _dataset_of(doc: Mapping[str, Any]) -> Any:
+    from markerbench.plugins import get_registry
+
+    try:
+        d = (doc.get("datasets") or [])[0]
+        return get_registry().build_dataset(d["name"], seed=d.get("seed"), **(d.get("options") or {}))
+    except Exception:
+        return None
+
+
+def extra_protocol_notes(doc: Mapping[str, Any]) -> dict[str, Any]:
+    """Protocol notes that depend on the rows: oracles, threads, tuning, intervals, paper differences."""
+    from markerbench.reporting.paper import DETECTOR_TO_PAPER
+
+    rows = [r for r in doc.get("results") or [] if isinstance(r, Mapping)]
+    config = doc.get("config") or {}
+    env = doc.get("environment") or {}
+    notes: dict[str, Any] = {}
+    oracles = sorted({display_name(str(r["detector"]), r.get("variant")) for r in rows if r.get("oracle")})
+    notes["oracle_rows"] = (", ".join(oracles) + ": seeded with the rounded true position; not fair detectors, "
+                            "left out of the best values and the pairwise comparisons") if oracles else "none"
+    threads = config.get("threads")
+    notes["threads"] = (f"--threads {threads} (OpenCV and detectors)" if threads is not None else
+                        f"not set: libraries' defaults on {env.get('threads', 'the machine')} hardware threads")
+    opt = config.get("options_file")
+    if opt:
+        s = opt.get("search") or {}
+        notes["tuning"] = (f"rows marked (tuned) use options from {opt.get('path') or 'an options doc'} "
+                           f"(tuned on {opt.get('dataset')} v{opt.get('dataset_version')}, tune split only, first "
+                           f"{s.get('tune_n')} samples, budget {s.get('budget')} configurations per detector, search "
+                           f"seed {s.get('seed')}); objective: {s.get('objective')}; default rows use the declared "
+                           "defaults" + ("" if not opt.get("warnings") else "; WARNING: " + "; ".join(opt["warnings"])))
+    else:
+        notes["tuning"] = "none: every row uses its declared default options (and any -O options)"
+    b = doc.get("bootstrap") or {}
+    if b.get("resamples") and not b.get("skipped"):
+        notes["uncertainty"] = (f"95 % intervals: {b['resamples']} bootstrap resamples (seed {b['seed']}), "
+                                f"{b['method']}; a pairwise difference whose interval contains 0 is reported as "
+                                "inside the noise; no multiple-comparison correction; throughput: median over "
+                                "repeats with its IQR" + (f"; {b['note']}" if b.get("note") else ""))
+    else:
+        notes["uncertainty"] = f"no bootstrap intervals ({b.get('skipped', 'disabled')})"
+    mapped = sorted({str(r["detector"]) for r in rows if str(r["detector"]) in DETECTOR_TO_PAPER})
+    notes["paper_differences"] = paper_differences(mapped, rows, config) if mapped else []
+    return notes
+
+
+def paper_differences(mapped: list[str], rows: list[Mapping[str, Any]], config: Mapping[str, Any]) -> list[str]:
+    """How this run's protocol differs from the paper's, for the rows mapped to its Table I."""
+    names = set(mapped)
+    out = [
+        "RMSE: the paper's Table I RMSE is per axis (sqrt of the mean of dx² and dy² pooled) = markerbench's "
+        "rmse_axis_px = rmse_px/√2; the Table I layout shows rmse_axis_px, the other tables the Euclidean rmse_px.",
+        "Thresholds: the authors' notebook used fixed hand-set thresholds (harris 0.001, shi-tomasi 0.02, "
+        "cornerSubPix quality 96.8, SIFT 0.5 matches) validated on its training data; here each detector's "
+        "F1-maximising threshold is chosen on the tune split (its own seed stream) and applied unchanged on "
+        f"the {config.get('split', 'test')} split.",
+        "Coordinates: the authors' ground truth counts pixel edges at integers (SVG) and their code adds 0.5 px; "
+        "markerbench uses pixel centres throughout, so no shift is applied anywhere.",
+        "Negatives: the authors' negatives are crops of real background photos and constant images, with noise "
+        "on positives only; here negatives get the same noise, so noise is no cue.",
+        f"Test set: the paper used 16,000 positives and as many negatives; this run {config.get('n')} samples "
+        "(half positives).",
+    ]
+    if names & {"harris", "shi-tomasi"}:
+        out.append("Harris / Shi-Tomasi: the notebook discarded candidates farther than 4 px from the true position "
+                   "(a ground-truth gate); here the top candidate counts wherever it is (a far-off one is a false "
+                   "positive and a miss).")
+    if "corner-subpix-oracle" in names:
+        out.append("cornerSubPix: the paper seeded it with the rounded TRUE position; only corner-subpix-oracle "
+                   "does so (flagged oracle) and it alone maps to the paper's row; its +0.5 px shift also defeated "
+                   "the notebook's 'did not move' check, making every constant negative a false positive "
+                   "(reject_unmoved restores the intended check).")
+    if "sift" in names:
+        out.append("SIFT: the notebook averaged all keypoint positions; markerbench's sift votes for the centre "
+                   "through matches with rendered templates (position=mean reproduces the notebook).")
+    if any(r.get("variant") == "tuned" for r in rows):
+        out.append("Options: the paper used the notebook's options; rows marked (tuned) use options searched on "
+                   "the tune split (never the test split).")
+    if names & {"hsmt4ft", "mixed-centroid", "hsmt4ft-wider"}:
+        out.append("CNN FPS: the paper measured its CNNs with OpenVINO on an integrated GPU in fp16, batch 32; "
+                   "here on this machine's CPU.")
+    return out
