@@ -5,6 +5,7 @@ from __future__ import annotations
 import datetime as _dt
 import math
 import sys
+import tempfile
 from dataclasses import replace
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -15,15 +16,16 @@ from markerbench import __version__, environment
 from markerbench.dataset import Dataset
 from markerbench.detector import Detector
 from markerbench.errors import UsageError
-from markerbench.scoring.metrics import DEFAULT_RADIUS_PX, PatchScorer, choose_threshold
+from markerbench.scoring.metrics import DEFAULT_RADIUS_PX
+from markerbench.scoring.score import score_patch
 from markerbench.plugins import Registry, get_registry
 from markerbench.running.predictions import cache_name, read_chunks
-from markerbench.scoring import fairness
+from markerbench.scoring import coverage, fairness
 from markerbench.results import Results, ensure_writable
 from markerbench.workflows.tuning import with_tuned
 from markerbench.running.variants import row_key
 from markerbench.running.frame_runner import evaluate_frames
-from markerbench.running.runner import TIMING_WHERE, RunSettings, concat, evaluate, positives_only
+from markerbench.running.runner import TIMING_WHERE, RunSettings, evaluate
 from markerbench.running.throughput import DEFAULT_ROUNDS, TIMING_MODES, choose_baseline, time_rows
 
 DEFAULT_DATASET = "synthetic-easy"
@@ -241,7 +243,11 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
     # Patch rows are timed together once every accuracy pass is done (throughput.time_rows);
     # frame rows keep their pass inside evaluate_frames.
     accuracy = replace(settings, fps=settings.fps and ds.mode == "frame")
-    pred_dir = out_path / "predictions" if out_path is not None else None
+    # Without ``out`` the predictions still go to a scratch folder, so intervals, comparisons and the
+    # coverage fields are the same whether or not the run is written.
+    scratch = tempfile.TemporaryDirectory(prefix="markerbench-run-") if out_path is None else None
+    work_dir = out_path if out_path is not None else Path(scratch.name)
+    pred_dir = work_dir / "predictions"
     make_bar = _progress_factory(progress)
     from markerbench.running.executors import make_executor, run_sharded
 
@@ -289,9 +295,13 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         # Intervals and error analysis resample the patch predictions cache; frame rows
         # carry average precision and a PR curve instead.
         doc["bootstrap"] = {"resamples": 0, "skipped": "frame mode: no bootstrap intervals yet"}
+        coverage.add_coverage(doc, None)  # warnings and the low-recall rule; no patch cache to pair on
+        doc["coverage"]["skipped"] = "frame mode: common-subset RMSE and efficiency are computed for patch runs"
         doc["protocol"].update(fairness.extra_protocol_notes(doc))
     else:
-        fairness.finish(doc, out_path, ds, bootstrap, bootstrap_seed)  # intervals, error analysis, protocol notes
+        fairness.finish(doc, work_dir, ds, bootstrap, bootstrap_seed)  # intervals, coverage, error analysis, notes
+    if scratch is not None:
+        scratch.cleanup()
     results = Results(doc, errors)
     if out_path is not None:
         results.write(out_path)
@@ -353,19 +363,11 @@ def rescore(out: str | Path, radius: float | None = None) -> Results:
         for p in (test_path,) if position_only else (tune_path, test_path):
             if not p.exists():
                 raise UsageError(f"{p}: predictions cache missing; rerun `markerbench run` with --out {out}")
-        if position_only:
-            threshold = -math.inf
-        else:
-            threshold, row["tune_f1"] = choose_threshold(concat(list(read_chunks(tune_path))), radius)
-        scorer = PatchScorer(threshold, radius)
-        for pred in read_chunks(test_path):
-            scorer.update(positives_only(pred) if position_only else pred)
-        row.update(scorer.result())
-        if position_only:
-            row.update(precision=None, f1=None, accuracy=None)
-        row["threshold"] = threshold if math.isfinite(threshold) else None
+        scored = score_patch(None if position_only else read_chunks(tune_path), read_chunks(test_path), radius,
+                             position_only=position_only)
+        row.update(scored.row_fields())
         row["radius_px"] = radius
-        errors[f"{row_key(row)}|{row['dataset']}"] = scorer.errors_sample()
+        errors[f"{row_key(row)}|{row['dataset']}"] = scored.errors_sample()
     old.doc["config"]["radius_px"] = radius
     old.doc["protocol"]["matching_radius_px"] = radius
     boot = old.doc.get("bootstrap") or {}

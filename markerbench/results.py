@@ -10,11 +10,12 @@ from typing import Any, Mapping
 import numpy as np
 
 from markerbench.errors import UsageError
+from markerbench.scoring import table
 from markerbench.io import atomic_write_json, atomic_write_bytes
 
-DESIGN_COLUMNS = ("detector", "dataset", "split", "n_samples", "n_positive", "rmse_px", "rmse_axis_px",
-                  "median_err_px", "p95_err_px", "precision", "recall", "f1", "accuracy", "threshold",
-                  "fps_single", "fps_batch", "status", "error")
+#: The results.json columns fixed by the design contract, metrics in the metric table's order.
+DESIGN_COLUMNS = ("detector", "dataset", "split", *table.names(design=True), "threshold", "fps_single",
+                  "fps_batch", "status", "error")
 ERRORS_FILE = "errors.npz"
 
 

@@ -12,7 +12,8 @@ from markerbench.reporting.dataset_notes import dataset_notes
 from markerbench.reporting.markdown import FAILURE_LIMIT
 from markerbench.reporting.paper import NOTES as PAPER_NOTES
 from markerbench.reporting.plots import Plot
-from markerbench.reporting.tables import Table, detectors_table, extended_table, failures, frame_table, is_frame_run, table_i
+from markerbench.reporting.tables import (Table, coverage_table, detectors_table, extended_table, failures,
+                                          frame_table, has_coverage, is_frame_run, metric_definitions, table_i)
 
 CSS = """
 body { font-family: -apple-system, "Segoe UI", Helvetica, Arial, sans-serif; margin: 2em auto;
@@ -108,6 +109,9 @@ def render(results: Mapping[str, Any], plots: Sequence[Plot], analysis: Sequence
                 message = message[:FAILURE_LIMIT] + "\n… (truncated)"
             parts.append(f"<p><strong>{esc(label)}</strong></p><pre>{esc(message.rstrip())}</pre>")
 
+    if has_coverage(results):
+        parts += ["<h2>Coverage and the physical limit</h2>", f"<p>{prose(summary.coverage_text(results))}</p>",
+                  table(coverage_table(results))]
     if fairness.tuned_pairs(results):
         parts += ["<h2>Default vs tuned</h2>", table(fairness.tuned_table(results))]
     if fairness.has_intervals(results):
@@ -125,6 +129,7 @@ def render(results: Mapping[str, Any], plots: Sequence[Plot], analysis: Sequence
     if diffs:
         parts += ["<h3>Differences from the paper's protocol</h3>",
                   '<ul class="notes">' + "".join(f"<li>{prose(d)}</li>" for d in diffs) + "</ul>"]
+    parts += ["<h2>Metric definitions</h2>", table(metric_definitions())]
     parts += ["<h2>Environment</h2>", _items(summary.environment_items(results))]
     plugins = summary.plugin_items(results)
     if plugins:

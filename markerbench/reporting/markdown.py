@@ -9,7 +9,8 @@ from markerbench.reporting import fairness, fmt, summary
 from markerbench.reporting.dataset_notes import dataset_notes
 from markerbench.reporting.paper import NOTES as PAPER_NOTES
 from markerbench.reporting.plots import Plot
-from markerbench.reporting.tables import Table, detectors_table, extended_table, failures, frame_table, is_frame_run, table_i
+from markerbench.reporting.tables import (Table, coverage_table, detectors_table, extended_table, failures,
+                                          frame_table, has_coverage, is_frame_run, metric_definitions, table_i)
 
 _SPECIAL = re.compile(r"([\\`*_\[\]<>|])")
 FAILURE_LIMIT = 2000
@@ -92,6 +93,9 @@ def render(results: Mapping[str, Any], plots: Sequence[Plot], analysis: Sequence
         for label, message in fails:
             parts += [f"**{escape(label)}**\n", _fenced(message)]
 
+    if has_coverage(results):
+        parts += ["## Coverage and the physical limit\n", escape_prose(summary.coverage_text(results)) + "\n",
+                  table(coverage_table(results))]
     parts += _fairness_sections(results)
     parts += ["## Detectors\n", table(detectors_table(results))]
 
@@ -113,6 +117,7 @@ def render(results: Mapping[str, Any], plots: Sequence[Plot], analysis: Sequence
     if diffs:
         parts += ["### Differences from the paper's protocol\n", "\n".join(f"- {escape_prose(d)}" for d in diffs) + "\n"]
 
+    parts += ["## Metric definitions\n", table(metric_definitions())]
     parts += ["## Environment\n", _items(summary.environment_items(results))]
     plugins = summary.plugin_items(results)
     if plugins:

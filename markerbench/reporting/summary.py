@@ -110,3 +110,19 @@ def plugin_items(results: Mapping[str, Any]) -> list[tuple[str, str]]:
 def matching_radius(results: Mapping[str, Any], default: float = 4.0) -> float:
     r = fmt.number((results.get("protocol") or {}).get("matching_radius_px"))
     return r if r is not None and r > 0 else default
+
+
+def coverage_text(results: Mapping[str, Any]) -> str:
+    """One paragraph: the common subset and the dataset's Cramér–Rao bound, where known."""
+    cov = results.get("coverage") or {}
+    parts = []
+    for d in cov.get("datasets") or []:
+        text = (f"{d.get('dataset')} ({d.get('split')}): {d.get('n_common', 0):,} positives matched by every ok, "
+                "non-oracle row")
+        if d.get("crlb_axis_px") is not None:
+            text += (f"; Cramér–Rao bound {d['crlb_axis_px']:.4f} px per axis (RMS over {d.get('crlb_n', 0):,} "
+                     "test positives, nuisance parameters unknown)")
+        parts.append(text + ".")
+    if cov.get("skipped"):
+        parts.append(str(cov["skipped"]) + ".")
+    return " ".join(parts) or "No coverage data."

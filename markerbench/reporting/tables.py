@@ -35,6 +35,8 @@ POSITION_ONLY_NOTE = (
     "accuracy, precision, recall and the threshold are not meaningful; shown in parentheses "
     "and left out when choosing the best values."
 )
+LOW_RECALL_NOTE = ("Not marked best on an error metric: {rows} (recall far below the best recall here, so "
+                   "their errors are over the markers they found; compare rmse_axis_common_px).")
 BEST_NOTE = "Bold: the best value in its column among the ok rows that are not oracles."
 FPS_NOTE = (
     "FPS: the higher of fps_single (one `detect` call per image) and fps_batch "
@@ -155,6 +157,7 @@ class Column:
     keep: bool = False  # shown on failed rows too (otherwise "failed" / a dash)
     css: str = ""
     align: str = "r"
+    error: bool = False  # an error metric: a row with far lower recall than the best never wins it
 
 
 def _build(rows: Sequence[Mapping[str, Any]], columns: Sequence[Column], notes: list[str]) -> Table:
@@ -189,6 +192,9 @@ def _build(rows: Sequence[Mapping[str, Any]], columns: Sequence[Column], notes: 
         table.row_classes.append(row_classes(row))
     if any(r.get("oracle") for r in rows):
         notes.append(ORACLE_NOTE)
+    low = [detector_label(r) for r in rows if r.get("low_recall") and is_ok(r)]
+    if low and any(c.error for c in columns):
+        notes.append(LOW_RECALL_NOTE.format(rows=", ".join(low)))
     if any(r.get("constant_score") for r in rows):
         notes.append(POSITION_ONLY_NOTE)
     table.notes = notes
@@ -199,6 +205,8 @@ def _candidate(row: Mapping[str, Any], col: Column) -> bool:
     """Whether ``row`` competes for the best value in ``col``."""
     if col.better is None or not is_ok(row) or row.get("oracle"):
         return False
+    if col.error and row.get("low_recall"):
+        return False  # its errors are over the few markers it found (scoring/coverage.py)
     return not (col.decision and row.get("constant_score"))
 
 
@@ -236,7 +244,7 @@ def table_i(results: Mapping[str, Any]) -> Table:
     """The paper's Table I layout, with the paper's values beside ours for mapped detectors."""
     same = str
     columns = [
-        Column("RMSE px (per-axis)", _get("rmse_axis_px"), fmt.rmse, "lower"),
+        Column("RMSE px (per-axis)", _get("rmse_axis_px"), fmt.rmse, "lower", error=True),
         Column("RMSE (paper)", _paper("rmse_axis_px", fmt.paper), same, keep=True, css="paper"),
         Column("F1", _get("f1"), fmt.ratio, "higher", decision=True),
         Column("F1 (paper)", _paper("f1", fmt.paper), same, keep=True, css="paper"),
@@ -262,8 +270,8 @@ def frame_table(results: Mapping[str, Any]) -> Table:
         Column("F1", _get("f1"), fmt.ratio, "higher"),
         Column("Precision", _get("precision"), fmt.ratio, "higher"),
         Column("Recall", _get("recall"), fmt.ratio, "higher"),
-        Column("RMSE px (per-axis)", _get("rmse_axis_px"), fmt.rmse, "lower"),
-        Column("Median px", _get("median_err_px"), fmt.rmse, "lower"),
+        Column("RMSE px (per-axis)", _get("rmse_axis_px"), fmt.rmse, "lower", error=True),
+        Column("Median px", _get("median_err_px"), fmt.rmse, "lower", error=True),
         Column("Threshold", _get("threshold"), fmt.threshold),
         Column("Frames/s", best_fps, fmt.fps, "higher"),
         Column("Frame size", _get("frame_size"), fmt.text, keep=True),
@@ -284,9 +292,9 @@ def extended_table(results: Mapping[str, Any]) -> Table:
     """Every metric, with timing spread and status (failed rows carry their message)."""
     columns = [
         Column("n (pos.)", lambda r: (r.get("n_samples"), r.get("n_positive")), _n_pos, keep=True),
-        Column("RMSE px (Euclid.)", _get("rmse_px"), fmt.rmse, "lower"),
-        Column("Median px", _get("median_err_px"), fmt.rmse, "lower"),
-        Column("P95 px", _get("p95_err_px"), fmt.rmse, "lower"),
+        Column("RMSE px (Euclid.)", _get("rmse_px"), fmt.rmse, "lower", error=True),
+        Column("Median px", _get("median_err_px"), fmt.rmse, "lower", error=True),
+        Column("P95 px", _get("p95_err_px"), fmt.rmse, "lower", error=True),
         Column("Precision", _get("precision"), fmt.ratio, "higher", decision=True),
         Column("Recall", _get("recall"), fmt.ratio, "higher", decision=True),
         Column("Threshold", _get("threshold"), fmt.threshold, decision=True),
@@ -409,3 +417,50 @@ def failures(results: Mapping[str, Any]) -> list[tuple[str, str]]:
         if not is_ok(row):
             out.append((f"{detector_label(row)} on {dataset_label(row)}", str(row.get("error") or "(no message)")))
     return out
+
+
+COVERAGE_NOTE = ("Common: rmse_axis over the positives every ok, non-oracle row matched (n common), the same "
+                 "samples for every row. Loc. AUC: area under the localisation-recall curve (share of all true "
+                 "markers matched within t px, t log-spaced 0.001..4 px), 1 = every marker found exactly. "
+                 "Bias: mean signed error (prediction minus truth). Efficiency: the Cramér–Rao bound over the "
+                 "row's rmse_axis on the same samples (1 = at the physical limit), where the dataset's renderer "
+                 "and noise model are known.")
+
+
+def coverage_table(results: Mapping[str, Any]) -> Table:
+    """Common-subset RMSE, localisation-recall area, bias, efficiency and warnings per row."""
+    columns = [
+        Column("RMSE px (per-axis)", _get("rmse_axis_px"), fmt.rmse, "lower", error=True),
+        Column("Recall", _get("recall"), fmt.ratio, "higher"),
+        Column("Common px", _get("rmse_axis_common_px"), fmt.rmse, "lower"),
+        Column("n common", _get("n_common"), fmt.integer),
+        Column("Loc. AUC", _get("loc_auc"), fmt.ratio, "higher"),
+        Column("Bias x px", _get("bias_x_px"), _signed),
+        Column("Bias y px", _get("bias_y_px"), _signed),
+        Column("Bound px", _get("crlb_axis_px"), fmt.rmse),
+        Column("Efficiency", _get("efficiency"), fmt.ratio, "higher"),
+        Column("Warnings", lambda r: "; ".join(r.get("warnings") or []) or fmt.DASH, str, keep=True, align="l"),
+    ]
+    return _build(result_rows(results), columns, [BEST_NOTE, COVERAGE_NOTE])
+
+
+def _signed(x: Any) -> str:
+    v = fmt.number(x)
+    return fmt.DASH if v is None else f"{v + 0.0:+.4f}"
+
+
+def has_coverage(results: Mapping[str, Any]) -> bool:
+    return any(r.get("loc_auc") is not None or r.get("rmse_axis_common_px") is not None
+               for r in result_rows(results))
+
+
+def metric_definitions() -> Table:
+    """The metric table (scoring/table.py) as a report table."""
+    from markerbench.scoring import table as metric_table
+
+    t = Table(columns=["Metric", "Unit", "Better", "Modes", "Definition"], align=["l"] * 5,
+              col_classes=["code", "", "", "", ""])
+    for row in metric_table.rows_for_docs():
+        t.rows.append([Cell(v) for v in row])
+        t.row_classes.append([])
+    return t

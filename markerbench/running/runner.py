@@ -8,7 +8,6 @@ that raises or returns garbage becomes a failed row and the run goes on.
 
 from __future__ import annotations
 
-import math
 import socket
 import traceback
 from dataclasses import dataclass
@@ -20,7 +19,9 @@ import numpy as np
 from markerbench.dataset import Chunk, Dataset
 from markerbench.detector import Detections, Detector, validate_detections
 from markerbench.errors import DetectorError
-from markerbench.scoring.metrics import DEFAULT_RADIUS_PX, PatchPredictions, PatchScorer, choose_threshold
+from markerbench.scoring import table
+from markerbench.scoring.metrics import DEFAULT_RADIUS_PX, PatchPredictions
+from markerbench.scoring.score import score_patch
 from markerbench.running.peak import peak_gflops, peak_how
 from markerbench.running.predictions import PredictionWriter, cache_name, to_records
 from markerbench.running.timing import measure
@@ -132,17 +133,6 @@ def stream_predictions(det: Detector, dataset: Dataset, split: str, n: int, sett
         writer.close()
 
 
-def positives_only(pred: PatchPredictions) -> PatchPredictions:
-    keep = pred.has_gt
-    return PatchPredictions(pred.has_gt[keep], pred.gt_xy[keep], pred.has_pred[keep], pred.pred_xy[keep],
-                            pred.score[keep])
-
-
-def concat(preds: list[PatchPredictions]) -> PatchPredictions:
-    return PatchPredictions(*(np.concatenate([getattr(p, f) for p in preds])
-                              for f in ("has_gt", "gt_xy", "has_pred", "pred_xy", "score")))
-
-
 def timed_calls(det: Detector, images: Any, hints: np.ndarray | None,
                 batch_size: int) -> tuple[Callable[[], None], Callable[[], None]]:
     """The two timed workloads on ``images``: one ``detect`` per image, and batches."""
@@ -194,15 +184,15 @@ def add_timing(row: dict[str, Any], det: Detector, dataset: Dataset, settings: R
 
 def fail_row(row: dict[str, Any], exc: BaseException) -> None:
     """Turn ``row`` into a failed row carrying ``exc``'s message and traceback."""
-    for k in METRIC_KEYS:
-        row[k] = None
+    for k in (*METRIC_KEYS, *table.names()):
+        if k in METRIC_KEYS or k in row:
+            row[k] = None
     row["status"] = "failed"
     row["error"] = f"{type(exc).__name__}: {exc}"
     row["traceback"] = traceback.format_exc(limit=8)
 
 
-METRIC_KEYS = ("n_samples", "n_positive", "rmse_px", "rmse_axis_px", "median_err_px", "p95_err_px", "precision",
-               "recall", "f1", "accuracy", "threshold", "fps_single", "fps_batch")
+METRIC_KEYS = (*table.names(design=True), "threshold", "fps_single", "fps_batch")
 
 
 def effective_gflops(det: Detector, row: dict[str, Any]) -> dict[str, Any]:
@@ -247,25 +237,17 @@ def evaluate(det: Detector, plugin: dict[str, str], dataset: Dataset, settings: 
     try:
         det.set_threads(settings.threads)
         if det.constant_score:
-            # Position-only: the score says nothing, so there is no decision to tune and
-            # only positives are scored (RMSE); F1, precision and accuracy do not apply.
-            threshold = -math.inf
             row["note"] = "position-only: scored on positives only; no marker/no-marker decision"
+            tune = None
         else:
             tune_cache = pred_dir / cache_name(row_key(row), dataset.name, "tune") if pred_dir else None
-            tune = concat(list(stream_predictions(det, dataset, "tune", settings.tune_n, settings, tune_cache,
-                                                  progress, source)))
-            threshold, row["tune_f1"] = choose_threshold(tune, settings.radius)
-        scorer = PatchScorer(threshold, settings.radius)
+            tune = list(stream_predictions(det, dataset, "tune", settings.tune_n, settings, tune_cache, progress,
+                                           source))
         cache = pred_dir / cache_name(row_key(row), dataset.name, settings.split) if pred_dir else None
-        for pred in stream_predictions(det, dataset, settings.split, settings.n, settings, cache, progress, source):
-            scorer.update(positives_only(pred) if det.constant_score else pred)
-        row.update(scorer.result())
-        if det.constant_score:
-            for k in ("precision", "f1", "accuracy"):
-                row[k] = None
-        row["threshold"] = threshold if math.isfinite(threshold) else None
-        errors = scorer.errors_sample()
+        test = stream_predictions(det, dataset, settings.split, settings.n, settings, cache, progress, source)
+        scored = score_patch(tune, test, settings.radius, position_only=det.constant_score)
+        row.update(scored.row_fields())
+        errors = scored.errors_sample()
         if settings.fps:
             row.update(timing_pass(det, dataset, settings))
             row.update(effective_gflops(det, row))

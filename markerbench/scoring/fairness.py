@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Mapping
 
-from markerbench.scoring import analysis, uncertainty
+from markerbench.scoring import analysis, coverage, uncertainty
 from markerbench.running.variants import display_name
 
 
@@ -19,12 +19,14 @@ def finish(doc: dict[str, Any], out: str | Path | None, dataset: Any = None,
     """Add ``*_ci``, ``comparisons``, ``bootstrap``, ``error_analysis`` and protocol notes to ``doc``."""
     if out is not None:
         pred_dir = Path(out) / "predictions"
-        uncertainty.add_uncertainty(doc, pred_dir, bootstrap, bootstrap_seed)
         if dataset is None:
             dataset = _dataset_of(doc)
+        coverage.add_coverage(doc, pred_dir, dataset)
+        uncertainty.add_uncertainty(doc, pred_dir, bootstrap, bootstrap_seed)
         if dataset is not None and analysis_samples > 0:
             analysis.write(out, doc, dataset, analysis_samples)
     else:
+        coverage.add_coverage(doc, None)
         doc["bootstrap"] = {"resamples": 0, "skipped": "no output folder, so no predictions cache to resample"}
     doc.setdefault("protocol", {}).update(extra_protocol_notes(doc))
     return doc

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from markerbench.scoring.metrics import DEFAULT_RADIUS_PX, KEEP_MAX, best_f1_threshold
+from markerbench.scoring.table import compute_all
 
 #: PR curves kept in results.json are resampled to this many recall levels.
 PR_POINTS = 101
@@ -138,31 +139,37 @@ class FrameScorer:
         return err[::stride]
 
     def result(self) -> dict[str, object]:
+        """Every frame metric of the metric table (scoring/table.py), plus AP and the PR curve."""
         m = self.matches()
         called = m.score >= self.threshold
-        tp = int((m.hit & called).sum())
-        fp = int((~m.hit & called).sum())
-        fn = m.n_true - tp
-        e2 = (m.dxy[m.hit & called] ** 2).sum(axis=1)
-        rmse = math.sqrt(float(e2.mean())) if tp else None
-        err = np.sqrt(e2)
         recall, precision, _ = pr_curve(m)
-        q = (lambda p: float(np.quantile(err, p))) if tp else None  # exact: frame errors are few
-        return {
-            "n_samples": m.n_frames,
-            "n_positive": m.n_true,
-            "rmse_px": rmse,
-            "rmse_axis_px": rmse / math.sqrt(2) if rmse is not None else None,
-            "median_err_px": q(0.5) if q else None,
-            "p95_err_px": q(0.95) if q else None,
-            "precision": tp / (tp + fp) if tp + fp else None,
-            "recall": tp / m.n_true if m.n_true else None,
-            "f1": 2 * tp / (2 * tp + fp + fn) if (2 * tp + fp + fn) else None,
-            "accuracy": None,  # no marker/no-marker decision per image in frame mode
+        out: dict[str, object] = compute_all(_FrameTally(m, m.hit & called, int((~m.hit & called).sum())))
+        out.update({
             "ap": average_precision(recall, precision) if m.n_true else None,
-            "n_tp": tp,
-            "n_fp": fp,
-            "n_fn": fn,
             "n_detections": int(m.score.size),
             "pr_curve": resample_pr(recall, precision),
-        }
+        })
+        return out
+
+
+class _FrameTally:
+    """A frame split's matches at a threshold, as the metric table's ``Tally``."""
+
+    mode = "frame"
+
+    def __init__(self, m: FrameMatches, tp_mask: np.ndarray, fp: int) -> None:
+        d = m.dxy[tp_mask]
+        self.n, self.n_pos = m.n_frames, m.n_true
+        self.tp = int(tp_mask.sum())
+        self.fp = fp
+        self.tn = None
+        e2 = (d ** 2).sum(axis=1)
+        self.sum_sq = float(e2.sum())
+        self.sum_dx, self.sum_dy = (float(d[:, 0].sum()), float(d[:, 1].sum())) if len(d) else (0.0, 0.0)
+        self._err = np.sort(np.sqrt(e2))
+
+    def quantile(self, q: float) -> float | None:
+        return float(np.quantile(self._err, q)) if self.tp else None  # exact: frame errors are few
+
+    def matched_within(self, t: np.ndarray) -> np.ndarray:
+        return np.searchsorted(self._err, np.asarray(t), side="right")

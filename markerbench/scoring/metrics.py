@@ -12,14 +12,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
+
+from markerbench.scoring.table import compute_all
 
 DEFAULT_RADIUS_PX = 4.0
 # Error quantiles come from a histogram, so memory stays flat however many samples:
 # bins of 1e-4 px make median and p95 exact to 1e-4 px.
 HIST_BIN_PX = 1e-4
-KEEP_MAX = 20_000  # true-positive errors kept for plots (evenly thinned beyond that)
+KEEP_MAX = 20_000
+FIXED_SCALE = float(2**32)  # true-positive errors kept for plots (evenly thinned beyond that)
 
 
 @dataclass
@@ -76,7 +80,9 @@ def best_f1_threshold(score: np.ndarray, hit: np.ndarray, n_pos: int) -> tuple[f
 
 @dataclass
 class PatchScorer:
-    """Accumulates patch-mode metrics chunk by chunk at a fixed threshold."""
+    """Accumulates patch-mode metrics chunk by chunk at a fixed threshold (a ``table.Tally``)."""
+
+    mode: ClassVar[str] = "patch"
 
     threshold: float
     radius: float = DEFAULT_RADIUS_PX
@@ -86,6 +92,9 @@ class PatchScorer:
     fp: int = 0
     tn: int = 0
     sum_sq: float = 0.0
+    # Signed errors summed in fixed point (2^-32 px), so the sums do not depend on chunking.
+    _dx_fixed: int = 0
+    _dy_fixed: int = 0
     hist: np.ndarray = field(default=None)  # type: ignore[assignment]
     kept: list[np.ndarray] = field(default_factory=list)
     _seen_tp: int = 0
@@ -105,6 +114,9 @@ class PatchScorer:
         d = (pred.pred_xy - pred.gt_xy)[hit]
         e2 = (d * d).sum(axis=1)
         self.sum_sq += float(e2.sum())
+        fixed = np.rint(d * FIXED_SCALE).astype(np.int64)
+        self._dx_fixed += int(fixed[:, 0].sum())
+        self._dy_fixed += int(fixed[:, 1].sum())
         err = np.sqrt(e2)
         np.add.at(self.hist, np.minimum((err / HIST_BIN_PX).astype(np.int64), self.hist.size - 1), 1)
         self._thin(err)
@@ -130,25 +142,20 @@ class PatchScorer:
     def errors_sample(self) -> np.ndarray:
         return np.concatenate(self.kept) if self.kept else np.zeros(0)
 
+    @property
+    def sum_dx(self) -> float:
+        return self._dx_fixed / FIXED_SCALE
+
+    @property
+    def sum_dy(self) -> float:
+        return self._dy_fixed / FIXED_SCALE
+
+    def matched_within(self, t: np.ndarray) -> np.ndarray:
+        """True positives with error <= t, from the 1e-4 px histogram (exact to one bin)."""
+        cdf = np.cumsum(self.hist)
+        k = np.clip(np.floor(np.asarray(t) / HIST_BIN_PX).astype(np.int64), 0, self.hist.size - 1)
+        return cdf[k]
+
     def result(self) -> dict[str, float | int | None]:
-        fn = self.n_pos - self.tp
-        precision = self.tp / (self.tp + self.fp) if self.tp + self.fp else None
-        recall = self.tp / self.n_pos if self.n_pos else None
-        f1 = 2 * self.tp / (2 * self.tp + self.fp + fn) if (2 * self.tp + self.fp + fn) else None
-        rmse = math.sqrt(self.sum_sq / self.tp) if self.tp else None
-        return {
-            "n_samples": self.n,
-            "n_positive": self.n_pos,
-            "rmse_px": rmse,
-            "rmse_axis_px": rmse / math.sqrt(2) if rmse is not None else None,
-            "median_err_px": self.quantile(0.5),
-            "p95_err_px": self.quantile(0.95),
-            "precision": precision,
-            "recall": recall,
-            "f1": f1,
-            "accuracy": (self.tp + self.tn) / self.n if self.n else None,
-            "n_tp": self.tp,
-            "n_fp": self.fp,
-            "n_fn": fn,
-            "n_tn": self.tn,
-        }
+        """Every patch metric of the metric table (scoring/table.py)."""
+        return compute_all(self)

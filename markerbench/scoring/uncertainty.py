@@ -107,7 +107,11 @@ def _weights(rng: np.random.Generator, b: int, pos_idx: np.ndarray, neg_idx: np.
 
 def bootstrap(rows: Sequence[_Row], resamples: int = DEFAULT_RESAMPLES, seed: int = DEFAULT_SEED
               ) -> dict[str, np.ndarray]:
-    """Resampled metrics: {metric: (resamples, len(rows))}; rows must share their samples."""
+    """Resampled metrics: {metric: (resamples, len(rows))}; rows must share their samples.
+
+    Also ``"pair_rmse"`` (resamples, d, d): entry [:, i, j] is row i's rmse_px over the
+    samples rows i and j both matched (the paired comparison's common subset).
+    """
     n = rows[0].has_gt.size
     has_gt = rows[0].has_gt
     pos_idx, neg_idx = np.flatnonzero(has_gt), np.flatnonzero(~has_gt)
@@ -116,8 +120,11 @@ def bootstrap(rows: Sequence[_Row], resamples: int = DEFAULT_RESAMPLES, seed: in
     for j, r in enumerate(rows):
         stats[:, 3 * j], stats[:, 3 * j + 1], stats[:, 3 * j + 2] = r.tp, r.fp, r.e2
     stats[:, -1] = has_gt
+    hits = np.stack([r.tp for r in rows], axis=1)  # (n, d)
+    e2 = np.stack([r.e2 for r in rows], axis=1)  # (n, d), 0 where not matched
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7]))
     out = {m: np.empty((resamples, d)) for m in METRICS}
+    out["pair_rmse"] = np.empty((resamples, d, d))
     for start in range(0, resamples, BLOCK):
         b = min(BLOCK, resamples - start)
         w = _weights(rng, b, pos_idx, neg_idx, n)
@@ -128,6 +135,19 @@ def bootstrap(rows: Sequence[_Row], resamples: int = DEFAULT_RESAMPLES, seed: in
             for key, value in m.items():
                 out[key][start : start + b, j] = value
             out["median_err_px"][start : start + b, j] = _weighted_median(w, r)
+        out["pair_rmse"][start : start + b] = _pair_rmse(w, hits, e2)
+    return out
+
+
+def _pair_rmse(w: np.ndarray, hits: np.ndarray, e2: np.ndarray) -> np.ndarray:
+    """(b, d, d): [k, i, j] = row i's rmse over the samples rows i and j both matched, weights w[k]."""
+    b, d = w.shape[0], hits.shape[1]
+    out = np.empty((b, d, d))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for i in range(d):
+            both = (w * hits[:, i]) @ hits  # (b, d): weighted count matched by i and j
+            err = (w * e2[:, i]) @ hits  # e2 of i is 0 where i missed, so this sums over both
+            out[:, i, :] = np.where(both > 0, np.sqrt(err / np.maximum(both, 1e-300)), np.nan)
     return out
 
 
@@ -157,9 +177,18 @@ def _decision_metric(metric: str) -> bool:
 
 
 def compare(rows: Sequence[_Row], boot: Mapping[str, np.ndarray]) -> list[dict[str, Any]]:
-    """Paired comparisons of every pair of ok, non-oracle rows on rmse_px and f1."""
+    """Paired comparisons of every pair of ok, non-oracle rows on rmse_px and f1.
+
+    RMSE is compared on the samples both rows matched (their count is ``n_both``), never
+    over each row's own matches. A row flagged ``low_recall`` (scoring/coverage.py) is never
+    called better on RMSE: it may be more precise on what it found, which is said instead.
+    """
     out = []
     points = [point(r) for r in rows]
+    full = np.ones((1, rows[0].tp.size))
+    hits = np.stack([r.tp for r in rows], axis=1)
+    pair_point = _pair_rmse(full, hits, np.stack([r.e2 for r in rows], axis=1))[0]
+    n_both = (hits.T @ hits).astype(int)
     for metric, better in COMPARED:
         for i in range(len(rows)):
             for j in range(i + 1, len(rows)):
@@ -168,10 +197,15 @@ def compare(rows: Sequence[_Row], boot: Mapping[str, np.ndarray]) -> list[dict[s
                     continue
                 if _decision_metric(metric) and (a.position_only or b.position_only):
                     continue
-                pa, pb = points[i][metric], points[j][metric]
+                paired = metric == "rmse_px"
+                if paired:
+                    pa, pb = _f(pair_point[i, j]), _f(pair_point[j, i])
+                    diff = boot["pair_rmse"][:, i, j] - boot["pair_rmse"][:, j, i]
+                else:
+                    pa, pb = points[i][metric], points[j][metric]
+                    diff = boot[metric][:, i] - boot[metric][:, j]
                 if pa is None or pb is None:
                     continue
-                diff = boot[metric][:, i] - boot[metric][:, j]
                 ci = _interval(diff)
                 if ci is None:
                     continue
@@ -181,14 +215,26 @@ def compare(rows: Sequence[_Row], boot: Mapping[str, np.ndarray]) -> list[dict[s
                 p_a = float(np.mean(finite < 0 if better == "lower" else finite > 0)) if finite.size else None
                 name_a = display_name(str(a.row["detector"]), a.row.get("variant"))
                 name_b = display_name(str(b.row["detector"]), b.row.get("variant"))
-                out.append({
+                verdict = "A better" if a_wins else "B better" if b_wins else "inside the noise"
+                winner = name_a if a_wins else name_b if b_wins else None
+                note = None
+                if paired and winner is not None:
+                    if (a if a_wins else b).row.get("low_recall"):
+                        note = (f"{winner} is more precise on the {int(n_both[i, j]):,} samples both matched, but "
+                                "its recall is far below the best, so it is not called better")
+                        verdict, winner = "not called: low recall", None
+                entry = {
                     "metric": metric, "better": better, "a": name_a, "b": name_b,
                     "a_key": row_key(a.row), "b_key": row_key(b.row), "dataset": a.row.get("dataset"),
                     "a_value": pa, "b_value": pb, "delta": pa - pb, "ci": ci,
-                    "verdict": "A better" if a_wins else "B better" if b_wins else "inside the noise",
-                    "winner": name_a if a_wins else name_b if b_wins else None,
-                    "p_a_better": p_a,
-                })
+                    "verdict": verdict, "winner": winner, "p_a_better": p_a,
+                }
+                if paired:
+                    entry["n_both"] = int(n_both[i, j])
+                    entry["on"] = "samples both matched"
+                if note:
+                    entry["note"] = note
+                out.append(entry)
     return out
 
 

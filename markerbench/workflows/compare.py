@@ -26,9 +26,10 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-#: Every numeric metric whose delta is shown (the DESIGN columns and a few extras).
-METRICS = ("rmse_px", "rmse_axis_px", "median_err_px", "p95_err_px", "precision", "recall", "f1", "accuracy",
-           "threshold", "fps_single", "fps_batch")
+from markerbench.scoring import table
+
+#: Every numeric metric whose delta is shown: the metric table's compared metrics, the threshold and FPS.
+METRICS = (*table.compared(), "threshold", "fps_single", "fps_batch")
 FPS_KEYS = ("fps_single", "fps_batch")
 ENV_KEYS = ("markerbench", "python", "numpy", "opencv", "onnxruntime", "torch", "cpu", "cpu_count", "threads")
 CONFIG_KEYS = ("n", "tune_n", "seed", "radius_px", "split", "timing_n", "repeats")

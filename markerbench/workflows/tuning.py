@@ -43,7 +43,8 @@ import numpy as np
 from markerbench.dataset import Chunk, Dataset
 from markerbench.detector import Detector
 from markerbench.errors import UsageError
-from markerbench.scoring.metrics import DEFAULT_RADIUS_PX, PatchPredictions, PatchScorer, choose_threshold
+from markerbench.scoring.metrics import DEFAULT_RADIUS_PX
+from markerbench.scoring.score import score_patch
 from markerbench.plugins import Registry, get_registry
 from markerbench.running.variants import TUNED
 
@@ -125,28 +126,15 @@ def _head(chunk: Chunk, n: int) -> Chunk:
                  meta={k: v[:n] for k, v in chunk.meta.items()})
 
 
-def _positives(pred: PatchPredictions) -> PatchPredictions:
-    keep = pred.has_gt
-    return PatchPredictions(pred.has_gt[keep], pred.gt_xy[keep], pred.has_pred[keep], pred.pred_xy[keep],
-                            pred.score[keep])
-
-
 def score_config(det: Detector, half_a: Chunk, half_b: Chunk, radius: float) -> dict[str, Any]:
     """Threshold from half A, metrics on half B (see the module docstring)."""
     from markerbench.running.runner import patch_predictions
 
-    pb = patch_predictions(det, half_b)
-    if det.constant_score:
-        threshold, tune_f1 = -math.inf, None
-        pb = _positives(pb)
-    else:
-        threshold, tune_f1 = choose_threshold(patch_predictions(det, half_a), radius)
-    scorer = PatchScorer(threshold, radius)
-    scorer.update(pb)
-    r = scorer.result()
-    return {"f1": None if det.constant_score else r["f1"], "rmse_px": r["rmse_px"],
-            "precision": None if det.constant_score else r["precision"], "recall": r["recall"],
-            "threshold": threshold if math.isfinite(threshold) else None, "f1_half_a": tune_f1}
+    tune = None if det.constant_score else [patch_predictions(det, half_a)]
+    scored = score_patch(tune, [patch_predictions(det, half_b)], radius, position_only=det.constant_score)
+    r = scored.metrics
+    return {"f1": r["f1"], "rmse_px": r["rmse_px"], "precision": r["precision"], "recall": r["recall"],
+            "threshold": scored.threshold, "f1_half_a": scored.tune_f1}
 
 
 def _rank(scored: Sequence[tuple[dict[str, Any], dict[str, Any]]], tolerance: float,

@@ -1,0 +1,173 @@
+"""Coverage-aware accuracy: what every row's RMSE means beside the others'.
+
+Each row's RMSE is taken over the positives *it* matched, so a detector that finds only
+the easy markers looks precise. After the rows are scored, this module adds, per
+dataset and split, from the predictions cache:
+
+* ``rmse_axis_common_px`` / ``n_common``: rmse_axis over the positives that every ok,
+  non-oracle row matched (the same samples for every row);
+* ``low_recall``: the row's recall is far below the best recall among the rows compared
+  (below ``LOW_RECALL_SHARE`` of it), so it is never marked best on an error metric;
+* ``crlb_axis_px`` and ``efficiency``: where the dataset knows its renderer and noise
+  model (``Dataset.crlb_per_sample``), the Cramér–Rao bound over the row's matched
+  positives and that bound over the row's rmse_axis on the same samples;
+* ``warnings``: a mean signed offset above ``BIAS_WARN_PX``, no detections at all, or F1
+  = 0 with status ok, each with the likely cause.
+
+The dataset-level bound (RMS over all test positives) goes to ``doc["coverage"]``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from markerbench.running.predictions import cache_name
+from markerbench.running.variants import display_name, row_key
+
+#: A row whose recall is below this share of the best recall is not a candidate for "best" on errors.
+LOW_RECALL_SHARE = 0.9
+#: Mean signed offsets above this (px, either axis) get a warning: usually a pixel-convention slip.
+BIAS_WARN_PX = 0.1
+#: Positives the dataset-level bound is computed over at most (it is a smooth average; more adds nothing).
+CRLB_MAX_SAMPLES = 4000
+
+
+def _hits(row: Mapping[str, Any], rec: np.ndarray, radius: float) -> np.ndarray:
+    """(N,) bool: positives the row matched at its threshold."""
+    thr = row.get("threshold")
+    thr = -math.inf if thr is None or row.get("constant_score") else float(thr)
+    has_gt = np.asarray(rec["has_gt"], dtype=bool)
+    called = np.asarray(rec["has_pred"], dtype=bool) & (np.asarray(rec["score"]) >= thr)
+    dx, dy = rec["x"] - rec["gt_x"], rec["y"] - rec["gt_y"]
+    with np.errstate(invalid="ignore"):
+        return has_gt & called & (dx * dx + dy * dy <= radius * radius)
+
+
+def _axis_rmse(rec: np.ndarray, mask: np.ndarray) -> float | None:
+    if not mask.any():
+        return None
+    dx, dy = rec["x"][mask] - rec["gt_x"][mask], rec["y"][mask] - rec["gt_y"][mask]
+    return float(math.sqrt(np.mean(np.r_[dx * dx, dy * dy])))
+
+
+def row_warnings(row: Mapping[str, Any]) -> list[str]:
+    """Warnings for an ok row whose numbers point at a convention or configuration slip."""
+    if row.get("status") != "ok":
+        return []
+    out = []
+    bx, by = row.get("bias_x_px"), row.get("bias_y_px")
+    if any(b is not None and abs(b) > BIAS_WARN_PX for b in (bx, by)):
+        out.append(f"mean signed offset ({bx:+.3f}, {by:+.3f}) px exceeds {BIAS_WARN_PX} px: check the pixel "
+                   "convention (origin at the centre of the top-left pixel; a 0.5 px shift is the usual slip)")
+    n_tp, n_fp = row.get("n_tp"), row.get("n_fp")
+    if n_tp == 0 and n_fp == 0 and not row.get("n_detections"):
+        out.append("no detections at all: check that the detector supports this image size and input kind, "
+                   "and for coded markers the dictionary or tag family")
+    elif row.get("f1") == 0:
+        out.append("F1 = 0 with status ok: detections exist but none matched within the radius; check the corner "
+                   "order and ids (coded markers), the dictionary, or the coordinate convention")
+    return out
+
+
+def add_coverage(doc: dict[str, Any], pred_dir: str | Path | None, dataset: Any = None) -> dict[str, Any]:
+    """Fill the coverage fields of every row of ``doc`` (in place) and ``doc["coverage"]``."""
+    rows = [r for r in doc.get("results") or [] if isinstance(r, dict)]
+    for r in rows:
+        r["warnings"] = row_warnings(r)
+    _mark_low_recall(rows)
+    info: dict[str, Any] = {"low_recall_share": LOW_RECALL_SHARE, "bias_warn_px": BIAS_WARN_PX}
+    if pred_dir is None:
+        info["skipped"] = "no output folder, so no predictions cache: common-subset RMSE and efficiency not computed"
+        doc["coverage"] = info
+        return doc
+    radius = float((doc.get("config") or {}).get("radius_px") or 4.0)
+    groups: dict[tuple, list[tuple[dict, np.ndarray, np.ndarray]]] = {}
+    for r in rows:
+        if r.get("status") != "ok" or r.get("mode") == "frame":
+            continue
+        path = Path(pred_dir) / cache_name(row_key(r), str(r["dataset"]), str(r["split"]))
+        if not path.exists():
+            continue
+        rec = np.load(path, mmap_mode="r")
+        index = np.asarray(rec["index"])
+        key = (r["dataset"], r["split"], len(index), hash(index.tobytes()))
+        groups.setdefault(key, []).append((r, rec, _hits(r, rec, radius)))
+    datasets: list[dict[str, Any]] = []
+    for (name, split, _, _), members in groups.items():
+        fair = [hit for r, _, hit in members if not r.get("oracle")]
+        common = np.logical_and.reduce(fair) if fair else np.zeros(len(members[0][1]), bool)
+        for r, rec, _ in members:
+            r["rmse_axis_common_px"] = _axis_rmse(rec, common)
+            r["n_common"] = int(common.sum())
+        entry: dict[str, Any] = {"dataset": name, "split": split, "n_common": int(common.sum()),
+                                 "rows_in_common": [display_name(str(r["detector"]), r.get("variant"))
+                                                    for r, _, _ in members if not r.get("oracle")]}
+        bound = _bounds(dataset, name, split, members[0][1])
+        if bound is not None:
+            _add_efficiency(members, bound, entry)
+        datasets.append(entry)
+    info["datasets"] = datasets
+    doc["coverage"] = info
+    return doc
+
+
+def _mark_low_recall(rows: list[dict[str, Any]]) -> None:
+    by_ds: dict[tuple, list[dict[str, Any]]] = {}
+    for r in rows:
+        if r.get("status") == "ok" and not r.get("oracle") and r.get("recall") is not None:
+            by_ds.setdefault((r.get("dataset"), r.get("split")), []).append(r)
+    for r in rows:
+        r["low_recall"] = False
+    for group in by_ds.values():
+        best = max(r["recall"] for r in group)
+        for r in group:
+            if r["recall"] < LOW_RECALL_SHARE * best:
+                r["low_recall"] = True
+                r["low_recall_note"] = (f"recall {r['recall']:.3f} is below {LOW_RECALL_SHARE:.0%} of the best "
+                                        f"recall here ({best:.3f}): its errors are over the markers it found, "
+                                        "so it is not marked best on an error metric")
+
+
+def _bounds(dataset: Any, name: str, split: str, rec: np.ndarray) -> np.ndarray | None:
+    """(N, 2) per-sample bounds on x and y for the cached samples (NaN for negatives), or None."""
+    hook = getattr(dataset, "crlb_per_sample", None)
+    if dataset is None or hook is None or getattr(dataset, "name", None) != name:
+        return None
+    index = np.asarray(rec["index"])
+    out = np.full((len(index), 2), np.nan)
+    start = 0
+    # The first 2 x CRLB_MAX_SAMPLES samples (half positives); efficiency uses the same ones.
+    for chunk in dataset.iter_chunks(split, min(len(index), 2 * CRLB_MAX_SAMPLES)):
+        b = hook(chunk)
+        if b is None:
+            return None
+        k = len(chunk)
+        if not np.array_equal(np.asarray(chunk.index), index[start:start + k]):
+            return None  # the cache is not this dataset's stream; never pair bounds with other samples
+        out[start:start + k] = b
+        start += k
+    return out
+
+
+def _rms_axis(b: np.ndarray) -> float | None:
+    v = b[np.all(np.isfinite(b), axis=1)]
+    return float(math.sqrt(np.mean(v * v))) if len(v) else None
+
+
+def _add_efficiency(members: list[tuple[dict, np.ndarray, np.ndarray]], bound: np.ndarray,
+                    entry: dict[str, Any]) -> None:
+    positives = np.asarray(members[0][1]["has_gt"], dtype=bool)
+    entry["crlb_axis_px"] = _rms_axis(bound[positives])
+    entry["crlb_n"] = int(np.all(np.isfinite(bound[positives]), axis=1).sum())
+    entry["crlb_how"] = (f"per-sample Cramér–Rao bound on one coordinate, nuisance parameters unknown, RMS over "
+                         f"the first {entry['crlb_n']:,} test positives; efficiency = bound / rmse_axis over the "
+                         "positives of those samples the row matched")
+    for r, rec, hit in members:
+        ok = hit & np.all(np.isfinite(bound), axis=1)
+        r["crlb_axis_px"] = _rms_axis(bound[ok])
+        rmse = _axis_rmse(rec, ok)
+        r["efficiency"] = (r["crlb_axis_px"] / rmse) if rmse and r["crlb_axis_px"] is not None else None
