@@ -100,9 +100,11 @@ def add_coverage(doc: dict[str, Any], pred_dir: str | Path | None, dataset: Any 
     for (name, split, _, _), members in groups.items():
         fair = [hit for r, _, hit in members if not r.get("oracle")]
         common = np.logical_and.reduce(fair) if fair else np.zeros(len(members[0][1]), bool)
-        for r, rec, _ in members:
-            r["rmse_axis_common_px"] = _axis_rmse(rec, common)
-            r["n_common"] = int(common.sum())
+        for r, rec, hit in members:
+            # An oracle row is scored on the common positives it matched too (it may miss some).
+            mask = common & hit if r.get("oracle") else common
+            r["rmse_axis_common_px"] = _axis_rmse(rec, mask)
+            r["n_common"] = int(mask.sum())
         entry: dict[str, Any] = {"dataset": name, "split": split, "n_common": int(common.sum()),
                                  "rows_in_common": [display_name(str(r["detector"]), r.get("variant"))
                                                     for r, _, _ in members if not r.get("oracle")]}

@@ -1,0 +1,49 @@
+"""The main job's robustness table: real runs at a few conditions, one sentence each."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from markerbench.workflows import robustness as rb
+
+pytest.importorskip("markerbench_opencv")
+
+
+def test_robustness_runs_each_condition_and_names_the_best(tmp_path):
+    conds = (rb.Condition("blur σ 2 px", "synthetic-controlled", {"blur": 2.0}),
+             rb.Condition("noise σ 20", "synthetic-controlled", {"noise": 20.0}))
+    easy = {"results": [
+        {"detector": "shi-tomasi", "status": "ok", "f1": 0.9, "rmse_axis_px": 0.7, "rmse_axis_common_px": 0.7},
+        {"detector": "corner-subpix", "status": "ok", "f1": 0.98, "rmse_axis_px": 0.07, "rmse_axis_common_px": 0.07},
+    ]}
+    summary = rb.run_robustness(["shi-tomasi", "corner-subpix"], tmp_path, easy=easy, n=300, tune_n=200,
+                                bootstrap=100, progress=False, conditions=conds)
+    assert summary["easy_best"] == "corner-subpix"
+    assert [c["label"] for c in summary["conditions"]] == ["blur σ 2 px", "noise σ 20"]
+    for c in summary["conditions"]:
+        rows = {r["detector"]: r for r in c["rows"]}
+        assert set(rows) == {"shi-tomasi", "corner-subpix"}
+        # Both rows' common RMSE is over the same positives.
+        assert rows["shi-tomasi"]["n_common"] == rows["corner-subpix"]["n_common"] == c["n_common"] > 0
+        best = min(rows.values(), key=lambda r: r["rmse_axis_common_px"])
+        assert c["sentence"].startswith(f"At {c['label']}, {best['detector']} is the most accurate")
+        assert "paired on" in c["sentence"]
+        assert ("same winner as on the easy set" in c["sentence"]) == (best["detector"] == "corner-subpix")
+        assert (tmp_path / "robustness" / rb.Condition(c["label"], c["dataset"], c["options"]).slug
+                / "results.json").exists()
+    md = (tmp_path / "robustness.md").read_text()
+    assert "| shi-tomasi |" in md and "blur σ 2 px" in md
+    assert json.loads((tmp_path / "robustness.json").read_text())["n"] == 300
+
+
+def test_best_row_skips_low_recall_oracle_and_position_only_rows():
+    doc = {"results": [
+        {"detector": "a", "status": "ok", "f1": 0.5, "low_recall": True, "rmse_axis_common_px": 0.01},
+        {"detector": "b", "status": "ok", "f1": 0.9, "oracle": True, "rmse_axis_common_px": 0.02},
+        {"detector": "c", "status": "ok", "f1": 0.9, "rmse_axis_common_px": 0.30},
+        {"detector": "d", "status": "ok", "f1": 0.95, "rmse_axis_common_px": 0.20},
+        {"detector": "e", "status": "failed", "f1": None, "rmse_axis_common_px": None},
+    ]}
+    assert rb.best_row(doc) == "d"
