@@ -37,7 +37,7 @@ jobs:
       - name: Install (README "Run the tests")
         run: |
           python -m pip install --upgrade pip
-          pip install -e ".[test]" -e plugins/markerbench-opencv -e "plugins/markerbench-hsmt4ft[train]"
+          pip install -e ".[test]" -e plugins/markerbench-opencv -e "plugins/markerbench-hsmt4ft[train]" -e plugins/markerbench-chess-corners -e plugins/markerbench-apriltag
 
       - name: Tests
         run: python -m pytest
