@@ -17,9 +17,9 @@ from markerbench.dataset import Dataset
 from markerbench.detector import Detector
 from markerbench.errors import UsageError
 from markerbench.scoring.metrics import DEFAULT_RADIUS_PX
-from markerbench.scoring.score import score_patch
+from markerbench.scoring.score import score_frames, score_patch
 from markerbench.plugins import Registry, get_registry
-from markerbench.running.predictions import cache_name, read_chunks
+from markerbench.running.predictions import cache_name, frame_cache_name, read_chunks, read_frame_cache
 from markerbench.scoring import coverage, fairness
 from markerbench.results import Results, ensure_writable
 from markerbench.workflows.tuning import with_tuned
@@ -257,7 +257,7 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
             rows, errors = [], {}
             for det in dets:
                 if ds.mode == "frame":
-                    row, err = evaluate_frames(det, _plugin_of(registry, det), ds, accuracy, make_bar)
+                    row, err = evaluate_frames(det, _plugin_of(registry, det), ds, accuracy, make_bar, pred_dir)
                 else:
                     row, err = evaluate(det, _plugin_of(registry, det), ds, accuracy, pred_dir, make_bar)
                 rows.append(row)
@@ -341,6 +341,19 @@ def _plugin_of(registry: Registry, det: Detector) -> dict[str, str]:
     return {"name": module, "version": str(getattr(sys.modules.get(module), "__version__", "unknown"))}
 
 
+def _rescore_frames(out: Path, row: dict[str, Any], radius: float) -> np.ndarray:
+    """Rescore a frame row from its cached detections and truth (both splits); returns its error sample."""
+    paths = [out / "predictions" / frame_cache_name(row_key(row), row["dataset"], split)
+             for split in ("tune", row["split"])]
+    for p in paths:
+        if not p.exists():
+            raise UsageError(f"{p}: predictions cache missing; rerun `markerbench run` with --out {out}")
+    scored = score_frames(read_frame_cache(paths[0]), read_frame_cache(paths[1]), radius)
+    row.update(scored.row_fields())
+    row["radius_px"] = radius
+    return scored.errors_sample()
+
+
 def rescore(out: str | Path, radius: float | None = None) -> Results:
     """Recompute every metric of a run folder from its predictions cache; no detector runs.
 
@@ -355,8 +368,8 @@ def rescore(out: str | Path, radius: float | None = None) -> Results:
         if row["status"] != "ok":
             continue
         if row.get("mode") == "frame":
-            raise UsageError(f"{out}: frame-mode runs keep no predictions cache yet; rerun `markerbench run` "
-                             "with the new --radius instead")
+            errors[f"{row_key(row)}|{row['dataset']}"] = _rescore_frames(out, row, radius)
+            continue
         tune_path = out / "predictions" / cache_name(row_key(row), row["dataset"], "tune")
         test_path = out / "predictions" / cache_name(row_key(row), row["dataset"], row["split"])
         position_only = bool(row.get("constant_score"))

@@ -10,15 +10,17 @@ row and the run goes on.
 
 from __future__ import annotations
 
-import math
 from collections import Counter
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from markerbench.dataset import Chunk, Dataset
 from markerbench.detector import Detector
-from markerbench.scoring.frame_metrics import FrameMatches, FrameScorer, choose_frame_threshold, match_frame
+from markerbench.running.predictions import FrameCacheWriter, FrameRecord, frame_cache_name
+from markerbench.running.variants import row_key
+from markerbench.scoring.score import score_frames
 from markerbench.running.runner import (TIMING_WHERE, ProgressFactory, RunSettings, _no_progress, base_row, call_detector, fail_row,
                      timed_calls)
 from markerbench.running.timing import measure
@@ -30,33 +32,31 @@ FRAME_BATCH = 8
 FRAME_CHUNK = 16
 
 
-def chunk_matches(det: Detector, chunk: Chunk, radius: float) -> tuple[FrameMatches, bool]:
-    """Run one chunk of frames through ``det``; match every detection to the truth.
-
-    Returns the matches and whether any frame was matched by id (both sides had ids).
-    """
+def chunk_frames(det: Detector, chunk: Chunk) -> list[FrameRecord]:
+    """Run one chunk of frames through ``det``: each frame's detections beside its truth."""
     dets = call_detector(det, chunk.images)
-    parts, by_id = [], False
-    for i, d in enumerate(dets):
-        true_ids = None if chunk.ids is None else chunk.ids[i]
-        by_id |= d.ids is not None and true_ids is not None
-        parts.append(match_frame(d.xy, d.score, d.ids, chunk.points[i], true_ids, radius))
-    return FrameMatches.concat(parts), by_id
+    return [FrameRecord(int(chunk.index[i]), d.xy, d.score, d.ids, np.asarray(chunk.points[i]).reshape(-1, 2),
+                        None if chunk.ids is None else chunk.ids[i])
+            for i, d in enumerate(dets)]
 
 
-def split_matches(det: Detector, dataset: Dataset, split: str, n: int, settings: RunSettings,
-                  progress: ProgressFactory) -> tuple[FrameMatches, bool]:
+def stream_frames(det: Detector, dataset: Dataset, split: str, n: int, settings: RunSettings,
+                  cache: Path | None, progress: ProgressFactory) -> list[FrameRecord]:
+    """Every frame of ``split`` through ``det``, cached to ``cache`` (if given) once complete."""
     bar = progress(n, f"{det.name} {split}")
-    parts, by_id = [], False
+    writer = FrameCacheWriter(cache, n) if cache is not None else None
+    frames: list[FrameRecord] = []
     try:
         for chunk in dataset.iter_chunks(split, n, min(settings.chunk_size, FRAME_CHUNK)):
-            m, ids = chunk_matches(det, chunk, settings.radius)
-            parts.append(m)
-            by_id |= ids
+            frames += chunk_frames(det, chunk)
             bar.update(len(chunk))
     finally:
         bar.close()
-    return FrameMatches.concat(parts), by_id
+    if writer is not None:
+        for f in frames:
+            writer.write(f)
+        writer.close()
+    return frames
 
 
 def frame_timing_pass(det: Detector, dataset: Dataset, settings: RunSettings) -> dict[str, Any]:
@@ -77,7 +77,8 @@ def frame_timing_pass(det: Detector, dataset: Dataset, settings: RunSettings) ->
 
 
 def evaluate_frames(det: Detector, plugin: dict[str, str], dataset: Dataset, settings: RunSettings,
-                    progress: ProgressFactory = _no_progress) -> tuple[dict[str, Any], np.ndarray]:
+                    progress: ProgressFactory = _no_progress,
+                    pred_dir: Path | None = None) -> tuple[dict[str, Any], np.ndarray]:
     """One frame-mode results row (DESIGN schema plus ap, pr_curve, counts) and TP errors."""
     dataset = dataset.for_target(det.target)  # e.g. ArUco corners for marker-corner detectors
     row = base_row(det, plugin, dataset, settings)
@@ -88,16 +89,13 @@ def evaluate_frames(det: Detector, plugin: dict[str, str], dataset: Dataset, set
     errors = np.zeros(0)
     try:
         det.set_threads(settings.threads)
-        tune, _ = split_matches(det, dataset, "tune", settings.tune_n, settings, progress)
-        threshold, row["tune_f1"] = choose_frame_threshold(tune)
-        row["tune_frames"] = tune.n_frames
-        scorer = FrameScorer(threshold, settings.radius)
-        test, by_id = split_matches(det, dataset, settings.split, settings.n, settings, progress)
-        scorer.update(test)
-        row.update(scorer.result())
-        row["threshold"] = threshold if math.isfinite(threshold) else None
-        row["matched_by_id"] = by_id
-        errors = scorer.errors_sample()
+        cache = (lambda split: pred_dir / frame_cache_name(row_key(row), dataset.name, split)) if pred_dir else None
+        tune = stream_frames(det, dataset, "tune", settings.tune_n, settings, cache and cache("tune"), progress)
+        test = stream_frames(det, dataset, settings.split, settings.n, settings, cache and cache(settings.split),
+                             progress)
+        scored = score_frames(tune, test, settings.radius)
+        row.update(scored.row_fields())
+        errors = scored.errors_sample()
         if settings.fps:
             row.update(frame_timing_pass(det, dataset, settings))
     except Exception as exc:  # a misbehaving detector is a failed row, never a crashed run

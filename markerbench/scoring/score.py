@@ -2,7 +2,8 @@
 
 The one place where "choose the threshold on tune, apply it unchanged on test" and the
 position-only exception live; ``run``, ``report`` (rescoring a cache), ``tune`` and
-``sweep`` all score through :func:`score_patch`.
+``sweep`` all score through :func:`score_patch`, and frame runs (``run`` and ``report``)
+through :func:`score_frames`.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from markerbench.scoring.frame_metrics import FrameMatches, FrameScorer, choose_frame_threshold, match_frame
 from markerbench.scoring.metrics import PatchPredictions, PatchScorer, choose_threshold
 
 #: Metrics that a position-only row (constant score, positives only) does not have.
@@ -75,3 +77,44 @@ def score_patch(tune: Iterable[PatchPredictions] | None, test: Iterable[PatchPre
         for k in DECISION_METRICS:
             metrics[k] = None
     return PatchScore(threshold if math.isfinite(threshold) else None, tune_f1, metrics, scorer)
+
+
+@dataclass
+class FrameScore:
+    """A scored frame row: threshold, tune F1, metrics (AP and PR curve included) and the scorer."""
+
+    threshold: float | None
+    tune_f1: float | None
+    metrics: dict[str, Any]
+    scorer: FrameScorer
+    matched_by_id: bool
+    tune_frames: int
+
+    def errors_sample(self) -> np.ndarray:
+        return self.scorer.errors_sample()
+
+    def row_fields(self) -> dict[str, Any]:
+        out = dict(self.metrics)
+        out.update(threshold=self.threshold, tune_f1=self.tune_f1, matched_by_id=self.matched_by_id,
+                   tune_frames=self.tune_frames)
+        return out
+
+
+def match_frames(frames: Iterable[Any], radius: float) -> tuple[FrameMatches, bool]:
+    """Match each cached frame (``predictions.FrameRecord``) once; also whether any matched by id."""
+    parts, by_id = [], False
+    for f in frames:
+        by_id |= f.pred_ids is not None and f.true_ids is not None
+        parts.append(match_frame(f.pred_xy, f.score, f.pred_ids, f.true_xy, f.true_ids, radius))
+    return FrameMatches.concat(parts), by_id
+
+
+def score_frames(tune: Iterable[Any], test: Iterable[Any], radius: float) -> FrameScore:
+    """Threshold maximising F1 over every tune detection, metrics at it on the test frames."""
+    tune_m, _ = match_frames(tune, radius)
+    threshold, tune_f1 = choose_frame_threshold(tune_m)
+    test_m, by_id = match_frames(test, radius)
+    scorer = FrameScorer(threshold, radius)
+    scorer.update(test_m)
+    return FrameScore(threshold if math.isfinite(threshold) else None, tune_f1, scorer.result(), scorer, by_id,
+                      tune_m.n_frames)

@@ -7,9 +7,10 @@ present in both runs:
 * accuracy regresses past a tolerance: ``rmse_px`` up by more than ``rmse_rel`` of the
   base value (relative), or ``f1`` down by more than ``f1_abs`` (absolute);
 * throughput regresses: the ratio ``fps(detector) / fps(baseline detector)`` *within one
-  run* falls by more than ``fps_rel`` of the base run's ratio (for fps_single and
-  fps_batch). Absolute FPS is never compared: machines differ and drift, and a baseline
-  measured in the same run cancels that out. The baseline's own ratio is 1 by definition;
+  run* falls by more than ``fps_rel`` of the base run's ratio (``fps_keys``: fps_batch,
+  the rate whose ratio ``markerbench run`` reports). Absolute FPS is never compared:
+  machines differ and drift, and a baseline measured in the same run cancels that out.
+  The baseline's own ratio is 1 by definition;
 * a row that is ok in BASE failed in NEW, or is missing from NEW (``allow_missing``
   turns missing rows into warnings).
 
@@ -31,6 +32,8 @@ from markerbench.scoring import table
 #: Every numeric metric whose delta is shown: the metric table's compared metrics, the threshold and FPS.
 METRICS = (*table.compared(), "threshold", "fps_single", "fps_batch")
 FPS_KEYS = ("fps_single", "fps_batch")
+#: The throughput the gate compares by default: the one run's table gives as "x base".
+GATED_FPS_KEYS = ("fps_batch",)
 ENV_KEYS = ("markerbench", "python", "numpy", "opencv", "onnxruntime", "torch", "cpu", "cpu_count", "threads")
 CONFIG_KEYS = ("n", "tune_n", "seed", "radius_px", "split", "timing_n", "repeats")
 
@@ -43,6 +46,7 @@ class Tolerances:
     f1_abs: float = 0.01  # f1 may drop by 0.01
     fps_rel: float = 0.30  # fps / fps(baseline) may drop by 30 % of the base ratio
     baseline_detector: str = "shi-tomasi"
+    fps_keys: tuple[str, ...] = GATED_FPS_KEYS  # FPS_KEYS: also gate fps_single
     allow_missing: bool = False
 
 
@@ -198,7 +202,7 @@ def compare(base: Mapping[str, Any], new: Mapping[str, Any], tol: Tolerances | N
                 and r.get("status") == "ok"}
         for ds in sorted(datasets - have):
             warnings.append(f"{name}: no ok {tol.baseline_detector!r} row on {ds[0]} ({ds[1]}); throughput on it "
-                            "is not gated (choose another with --baseline-detector)")
+                            "is not gated (choose another with --baseline)")
 
     rows = []
     for key in [k for k in brows if k in nrows]:
@@ -217,7 +221,7 @@ def compare(base: Mapping[str, Any], new: Mapping[str, Any], tol: Tolerances | N
             rc.notes.append("fixed: failed in BASE, ok in NEW")
         else:
             _gate_accuracy(rc, tol)
-            for k in FPS_KEYS:
+            for k in tol.fps_keys:
                 br, nr = (bratio.get(key) or {}).get(k), (nratio.get(key) or {}).get(k)
                 rel = nr / br - 1 if br and nr is not None else None
                 rc.fps_ratios[k] = (br, nr, rel)
@@ -298,12 +302,12 @@ def to_markdown(c: Comparison) -> str:
         lines += ["## New rows (not in BASE; not a regression)", ""] + [f"- {a}" for a in c.added] + [""]
     lines += ["## Deltas (NEW − BASE)", "",
               "| detector | dataset | rmse_axis_px | Δ rmse % | f1 | Δ f1 | accuracy | Δ acc | "
-              f"fps_single/{t.baseline_detector} | Δ ratio % | status |",
+              f"fps_batch/{t.baseline_detector} | Δ ratio % | status |",
               "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for r in c.rows:
         rm, f1, acc = r.deltas.get("rmse_axis_px"), r.deltas.get("f1"), r.deltas.get("accuracy")
         rel_rmse = rm[2] / rm[0] * 100 if rm and rm[2] is not None and rm[0] else None
-        fr = r.fps_ratios.get("fps_single", (None, None, None))
+        fr = r.fps_ratios.get("fps_batch", (None, None, None))
         status = "REGRESSION" if r.regressions else (r.new_status or "–")
         name = r.detector + (" †oracle" if r.oracle else "")
         lines.append(f"| {name} | {r.dataset} | {_f(rm[1] if rm else None)} | {_f(rel_rmse, '+.1f')} | "
@@ -327,7 +331,7 @@ def to_text(c: Comparison) -> str:
     for r in c.rows:
         rm, f1, acc = r.deltas["rmse_px"], r.deltas["f1"], r.deltas["accuracy"]
         rel = rm[2] / rm[0] * 100 if rm[2] is not None and rm[0] else None
-        fr = r.fps_ratios.get("fps_single", (None, None, None))[2]
+        fr = r.fps_ratios.get("fps_batch", (None, None, None))[2]
         name = r.detector + (" (oracle)" if r.oracle else "")
         out.append(f"{name:<28} {r.dataset:<18} {_f(rel, '+.2f'):>8} {_f(f1[2], '+.4f'):>8} {_f(acc[2], '+.4f'):>8} "
                    f"{_f(None if fr is None else fr * 100, '+.1f'):>12}  "

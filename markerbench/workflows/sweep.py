@@ -26,6 +26,7 @@ import numpy as np
 from markerbench import __version__, environment
 from markerbench.errors import UsageError
 from markerbench.results import DESIGN_COLUMNS, Results, ensure_writable
+from markerbench.scoring import coverage
 
 DATASET = "synthetic-controlled"
 PLOT_METRICS = ("rmse_axis_px", "f1", "accuracy")
@@ -93,8 +94,11 @@ def run_sweep(detectors: Any = None, vary: Sequence[tuple[str, Sequence[float]]]
               seed: int | None = None, out: str | Path | None = None, fps: bool = False, timing_n: int = 512,
               repeats: int = 5, threads: int | None = None, chunk_size: int = DEFAULT_CHUNK, executor: Any = None,
               address: str | None = None, progress: bool | None = None, registry: Any = None,
-              command: str | None = None) -> Results:
-    """Run a sweep and return its document as a Results (``.doc``); written to ``out`` if given."""
+              command: str | None = None, baseline: str | None = None) -> Results:
+    """Run a sweep and return its document as a Results (``.doc``); written to ``out`` if given.
+
+    ``baseline``: the detector throughput ratios are taken against (None: corner-subpix
+    when it runs, else the first detector)."""
     from markerbench.api import _plugin_list, _plugin_of, _progress_factory, resolve_detectors
     from markerbench.running.executors import ShardSource, make_executor, splits_needed
     from markerbench.plugins import get_registry
@@ -132,16 +136,19 @@ def run_sweep(detectors: Any = None, vary: Sequence[tuple[str, Sequence[float]]]
                                                 settings.chunk_size, threads)
         # Timing per point, after that point's accuracy passes: every detector once per round,
         # back to back, ratios to the baseline within each round (throughput.py).
-        timing = RunSettings(**{**settings.__dict__, "fps": True, "baseline": choose_baseline(dets)})
+        timing = RunSettings(**{**settings.__dict__, "fps": True, "baseline": choose_baseline(dets, baseline)})
         for i, ((label, p), ds) in enumerate(zip(pts, datasets)):
             cached = _Cached(ds)
             point_rows = []
+            # Each point keeps its predictions (as a run does), so coverage is computed per point.
+            point_dir = out_path / "predictions" / f"point-{i:03d}" if out_path is not None else None
             for j, det in enumerate(dets):
-                row, _ = evaluate(det, _plugin_of(registry, det), cached if not sources else ds, settings, None,
+                row, _ = evaluate(det, _plugin_of(registry, det), cached if not sources else ds, settings, point_dir,
                                   make_bar, source=sources.get((i, j)))
                 row.update({"point": i, "variable": label, "value": p.get(label) if label != "grid" else None,
                             **{k: ds.config[k] for k in entry.cls.options}})
                 point_rows.append(row)
+            coverage.add_coverage({"results": point_rows, "config": {"radius_px": settings.radius}}, point_dir, ds)
             if fps:
                 time_rows(dets, point_rows, ds, timing)
             rows.extend(point_rows)
