@@ -13,7 +13,7 @@ committed annotations.csv files are reproduced (same files and ids, coordinates 
 if not.
 
 All coordinates are OpenCV's: x right, y down, (0, 0) the CENTRE of the top-left pixel
-(DESIGN.md). Images are decoded as markerbench's folder datasets decode them
+(docs/design.md). Images are decoded as markerbench's folder datasets decode them
 (cv2.imdecode, then cvtColor to grey), so the references refer to the same pixels a
 detector sees.
 

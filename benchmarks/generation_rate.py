@@ -11,8 +11,8 @@ noise, rounding, metadata), then synthetic-bayer (24x24 raw RGGB mosaics) and
 synthetic-hard (64x64 scenes, blur, noise, Bayer round trip; n/10 samples, at least
 1000, as it is much slower per patch). Ratios are against the supersampled reference
 renderer (ss=16, measured here on a small batch, same process) and against the authors'
-cairosvg generator's ~525 patches/s (quoted from the brief of this benchmark, not
-measured here; theirs are 24x24 easy patches, except for the hard line's 64x64).
+cairosvg generator's ~525 patches/s (a quoted figure, not measured here; theirs are 24x24
+easy patches, except for the hard line's 64x64).
 """
 
 from __future__ import annotations

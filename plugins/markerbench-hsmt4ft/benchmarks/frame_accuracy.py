@@ -1,8 +1,8 @@
 """Accuracy of the whole-frame CNN detectors and of their decoding variants on synthetic frames.
 
-Reproduce from the repository root:
+Run from the repository root:
 
-    .venv/bin/python benchmarks/frame_accuracy.py [--frames 30] [--threads 1] [--detectors a,b]
+    python plugins/markerbench-hsmt4ft/benchmarks/frame_accuracy.py [--frames 30] [--threads 1] [--detectors a,b]
 
 Three frame sets from ``markerbench_hsmt4ft.frame_scenes.random_frame`` (exact box-filter
 rendering, centres known exactly): "flat" (160x120, a uniform grey, 4 markers, no

@@ -1,8 +1,8 @@
 """Whole-frame CNN detectors vs tiling the frame into 24x24 windows for the patch model.
 
-Reproduce from the repository root:
+Run from the repository root:
 
-    .venv/bin/python benchmarks/frame_throughput.py [--sizes 640x480,1280x1024,2048x1536]
+    python plugins/markerbench-hsmt4ft/benchmarks/frame_throughput.py [--sizes 640x480,1280x1024,2048x1536]
         [--threads 2] [--repeats 3] [--subset 16384] [--detectors hsmt4ft-frame,...]
 
 For each whole-frame detector (hsmt4ft-frame, hsmt4ft-s2-frame, mixed-centroid-frame)
@@ -40,7 +40,7 @@ import time
 
 import numpy as np
 
-from markerbench_hsmt4ft.catalog import PATCH
+from markerbench_hsmt4ft.catalog import PATCH, onnx_path
 from markerbench_hsmt4ft.frame_detector import shipped_frame_detectors
 from markerbench_hsmt4ft.frame_scenes import random_frame
 from markerbench_hsmt4ft.onnx_detector import make_session, read_manifest
@@ -108,13 +108,17 @@ def n_windows(h: int, w: int, s: int) -> int:
 def patch_model_file(det, work: str) -> tuple[str, str]:
     """The ONNX file that is the patch model of ``det``, and how it was obtained.
 
-    The valid-conv stacks: their own file. Mixed Centroid: its patch export (fixed 24x24
-    graph, a per-patch reduction + MatMul) written to a temporary file from the
-    checkpoint when torch is here (the shipped plugin has no patch mixed-centroid.onnx);
-    otherwise the whole-frame file on 24x24 inputs (the same outputs, a slower graph).
+    The valid-conv stacks: their own file. Mixed Centroid: the shipped patch model
+    (models/mixed-centroid.onnx: fixed 24x24 graph, a per-patch reduction + MatMul; the
+    same checkpoint as the whole-frame file); without it, its patch export written to a
+    temporary file from the checkpoint in ``work`` when torch is here, else the
+    whole-frame file on 24x24 inputs (the same outputs, a slower graph).
     """
     if det.spec.model == det.spec.base:
         return str(det.model_path), "its own ONNX file on (B,1,24,24)"
+    shipped = onnx_path(det.spec.base)
+    if shipped.exists():
+        return str(shipped), f"the shipped patch model {shipped.name} on (B,1,24,24)"
     try:
         import tempfile
         from pathlib import Path
@@ -136,8 +140,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--subset", type=int, default=16384, help="windows timed through the patch model")
     ap.add_argument("--detectors", default=None)
-    ap.add_argument("--mixed-work", default="plugins/markerbench-hsmt4ft/checkpoints/mixed-centroid",
-                    help="checkpoint folder of the mixed-centroid patch model (for its patch ONNX graph)")
+    ap.add_argument("--mixed-work", default="plugins/markerbench-hsmt4ft/checkpoints/mixed-centroid-anybg2",
+                    help="checkpoint folder of the mixed-centroid patch model, used only when "
+                         "models/mixed-centroid.onnx is missing (for its patch ONNX graph)")
     args = ap.parse_args()
     sizes = [tuple(int(v) for v in s.split("x"))[::-1] for s in args.sizes.split(",")]  # (H, W)
     classes = {c.name: c for c in shipped_frame_detectors()}

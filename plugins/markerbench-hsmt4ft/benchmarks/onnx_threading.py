@@ -1,8 +1,8 @@
 """ONNX Runtime threading for the patch CNNs: intra-op threads vs data-parallel workers.
 
-Reproduce from the repository root (a quiet machine; pause training jobs first):
+Run from the repository root, on a quiet machine:
 
-    .venv/bin/python benchmarks/onnx_threading.py [--detectors hsmt4ft,hsmt4ft-tta2,...]
+    python plugins/markerbench-hsmt4ft/benchmarks/onnx_threading.py [--detectors hsmt4ft,hsmt4ft-tta2,...]
         [--threads 2] [--n 512] [--repeats 21]
 
 For each detector, in one process: ``detect_batch`` images/s on the first ``--n``

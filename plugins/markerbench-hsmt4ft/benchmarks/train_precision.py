@@ -1,8 +1,8 @@
 """Training throughput and rounding of ``markerbench train --precision bf16`` against fp32.
 
-Reproduce from the repository root (pause training jobs first; needs the [train] extra):
+Run from the repository root, on a quiet machine (needs the [train] extra):
 
-    .venv/bin/python benchmarks/train_precision.py [--models hsmt4ft-wider,hsmt4ft]
+    python plugins/markerbench-hsmt4ft/benchmarks/train_precision.py [--models hsmt4ft-wider,hsmt4ft]
         [--threads 1] [--batch-size 32] [--repeats 7] [--checkpoint PATH]
 
 For each model, in one process: Adam steps per second of the trainer's own forward
