@@ -6,6 +6,7 @@ import datetime as _dt
 import math
 import sys
 import tempfile
+import warnings
 from dataclasses import replace
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -18,7 +19,7 @@ from markerbench.detector import Detector
 from markerbench.errors import UsageError
 from markerbench.scoring.metrics import DEFAULT_RADIUS_PX
 from markerbench.scoring.score import score_frames, score_patch
-from markerbench.plugins import Registry, get_registry
+from markerbench.plugins import PluginWarning, Registry, get_registry
 from markerbench.running.predictions import cache_name, frame_cache_name, read_chunks, read_frame_cache
 from markerbench.scoring import coverage, fairness
 from markerbench.results import Results, ensure_writable
@@ -218,6 +219,8 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
     dets = resolve_detectors(detectors, registry, ds.mode, options, raw_input=bool(ds.raw_input),
                              image_shape=ds.image_shape, defaults=dataset_defaults)
     dets, tuned_info = with_tuned(dets, options_file, registry, ds, tuned_only)
+    for message in registry.clash_warnings(detectors=[d.name for d in dets], datasets=[ds.name]):
+        warnings.warn(message, PluginWarning, stacklevel=2)
     if ds.mode == "frame":
         timing = "sequential"  # frame detectors: timed one after another (frame_runner.py)
         baseline = None

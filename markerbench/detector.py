@@ -16,6 +16,94 @@ from markerbench.errors import DetectorError
 from markerbench.options import Option, resolve_options
 
 MODES = frozenset({"patch", "frame"})
+#: The values ``Detector.input_bit_depth`` may take.
+INPUT_BIT_DEPTHS = frozenset({8, 16})
+
+
+#: dtype kinds accepted for coordinates (signed, unsigned, float) and, with bool, scores.
+_REAL_KINDS = "iuf"
+_SCORE_KINDS = "biuf"
+_INT64 = np.iinfo(np.int64)
+
+
+class InvalidDetections(DetectorError, ValueError):
+    """A ``Detections`` built from arrays of the wrong shape or kind (a detector bug).
+
+    A ``ValueError`` too, so code that guards a conversion with ``except ValueError``
+    keeps working; the runner turns it into the detector's failed row like any error.
+    """
+
+
+def _as_array(label: str, value: Any) -> np.ndarray:
+    try:
+        return np.asarray(value)
+    except Exception as exc:  # ragged lists, GPU tensors, objects numpy cannot read
+        raise InvalidDetections(f"{label} could not be read as an array ({type(exc).__name__}: {exc})") from None
+
+
+def _kind_problem(label: str, arr: np.ndarray, kinds: str) -> str | None:
+    if arr.dtype.kind in kinds:
+        return None
+    what = {"c": "complex numbers", "b": "booleans", "O": "Python objects, not numbers",
+            "U": "strings", "S": "bytes", "M": "dates", "m": "time deltas", "V": "records"}.get(arr.dtype.kind, "")
+    return f"{label} has dtype {arr.dtype}" + (f" ({what})" if what else "") + "; expected real numbers"
+
+
+def _check_xy(value: Any) -> np.ndarray:
+    """``value`` as the (N, 2) float64 coordinate array, or InvalidDetections saying why not.
+
+    Nothing is reshaped: a transposed (2, N) array or a flat (2N,) one would otherwise
+    become N points whose x and y are the wrong numbers, silently.
+    """
+    arr = _as_array("xy", value)
+    if arr.size == 0:  # whatever its dtype, an empty array holds no bad number
+        if arr.shape not in ((0,), (0, 2)):
+            raise InvalidDetections(f"xy has shape {arr.shape}; an empty result is (0, 2) or (0,)")
+        return arr if arr.shape == (0, 2) and arr.dtype == np.float64 else np.zeros((0, 2))
+    problem = _kind_problem("xy", arr, _REAL_KINDS)
+    if problem:
+        raise InvalidDetections(problem)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        hint = " (a (2, N) array looks transposed: pass xy.T)" if arr.ndim == 2 and arr.shape[0] == 2 else ""
+        raise InvalidDetections(f"xy has shape {arr.shape}; expected (N, 2) rows of (x, y){hint}")
+    return arr.astype(np.float64, copy=False)
+
+
+def _check_score(value: Any, n: int) -> np.ndarray:
+    arr = _as_array("score", value)
+    if n == 0 and arr.shape == (0,):
+        return arr if arr.dtype == np.float64 else np.zeros(0)
+    problem = _kind_problem("score", arr, _SCORE_KINDS)
+    if problem:
+        raise InvalidDetections(problem)
+    if arr.shape != (n,):
+        raise InvalidDetections(f"score has shape {arr.shape} for {n} points; expected ({n},)")
+    return arr.astype(np.float64, copy=False)
+
+
+def _check_ids(value: Any, n: int) -> np.ndarray | None:
+    if value is None:
+        return None
+    arr = _as_array("ids", value)
+    if n == 0 and arr.shape == (0,):
+        return arr if arr.dtype == np.int64 else np.zeros(0, dtype=np.int64)
+    if arr.shape != (n,):
+        raise InvalidDetections(f"ids has shape {arr.shape} for {n} points; expected ({n},) or None")
+    kind = arr.dtype.kind
+    if kind == "f":  # integral floats (e.g. from a NumPy computation) are accepted, fractions are not
+        if not (np.all(np.isfinite(arr)) and np.all(arr == np.round(arr))):
+            raise InvalidDetections(f"ids hold non-integer values ({_first_bad_id(arr)}); expected integers")
+    elif kind not in "iu":
+        raise InvalidDetections(f"ids have dtype {arr.dtype}; expected integers")
+    if arr.size and (arr.min() < _INT64.min or arr.max() > _INT64.max):
+        raise InvalidDetections("ids do not fit in 64-bit signed integers")
+    return arr.astype(np.int64, copy=False)
+
+
+def _first_bad_id(arr: np.ndarray) -> str:
+    bad = ~(np.isfinite(arr) & (arr == np.round(np.nan_to_num(arr))))
+    i = int(np.argmax(bad))
+    return f"ids[{i}] = {arr[i].item()!r}"
 
 
 @dataclass(frozen=True)
@@ -27,6 +115,12 @@ class Detections:
             top-left pixel.
         score: (N,) float64 confidence, higher is more confident.
         ids: optional (N,) int64 identities for coded markers (e.g. ArUco id * 4 + corner).
+
+    Construction checks the shapes and kinds and converts to float64 / int64; it never
+    reshapes. ``xy`` must be (N, 2) real numbers (an empty result may be (0, 2) or (0,)),
+    ``score`` (N,) real numbers (or booleans), ``ids`` None or (N,) integers. Anything
+    else raises :class:`InvalidDetections`. Finiteness is checked by
+    :func:`validate_detections`, which the runner applies to every result.
     """
 
     xy: np.ndarray
@@ -34,12 +128,10 @@ class Detections:
     ids: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        xy = np.asarray(self.xy, dtype=np.float64).reshape(-1, 2) if np.size(self.xy) else np.zeros((0, 2))
-        score = np.asarray(self.score, dtype=np.float64).reshape(-1)
+        xy = _check_xy(self.xy)
         object.__setattr__(self, "xy", xy)
-        object.__setattr__(self, "score", score)
-        if self.ids is not None:
-            object.__setattr__(self, "ids", np.asarray(self.ids, dtype=np.int64).reshape(-1))
+        object.__setattr__(self, "score", _check_score(self.score, len(xy)))
+        object.__setattr__(self, "ids", _check_ids(self.ids, len(xy)))
 
     @classmethod
     def empty(cls) -> "Detections":
@@ -52,13 +144,14 @@ class Detections:
         What a batched patch detector returns; the arrays are converted and checked once
         for the whole batch instead of once per image (about 1 us less per image).
         """
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        score = np.asarray(score, dtype=np.float64).reshape(-1)
-        if len(score) != len(xy):
-            raise ValueError(f"Detections.singles: {len(xy)} points but {len(score)} scores")
+        xy_arr = _check_xy(xy)
+        score_arr = _as_array("score", score)
+        if score_arr.ndim == 1 and len(score_arr) != len(xy_arr):
+            raise InvalidDetections(f"Detections.singles: {len(xy_arr)} points but {len(score_arr)} scores")
+        score_arr = _check_score(score_arr, len(xy_arr))
         new, put = object.__new__, object.__setattr__  # the fields are already what __post_init__ makes
         out = []
-        for p, s in zip(xy[:, None, :], score[:, None]):
+        for p, s in zip(xy_arr[:, None, :], score_arr[:, None]):
             d = new(cls)
             put(d, "xy", p)
             put(d, "score", s)
@@ -83,17 +176,36 @@ class Detections:
 
 
 def validate_detections(name: str, det: Any) -> Detections:
-    """Check what a detector returned; raise DetectorError describing garbage."""
+    """Check what detector ``name`` returned; raise DetectorError naming it and the problem.
+
+    Every field is checked again (shape, kind, finiteness), not trusted from construction:
+    the arrays are mutable, and ``object.__new__`` or ``dataclasses.replace`` tricks skip
+    ``__post_init__``. Returns ``det``, or a copy with converted fields when they needed
+    converting.
+    """
     if not isinstance(det, Detections):
         raise DetectorError(f"{name} returned {type(det).__name__}, expected Detections")
-    n = len(det)
-    if det.score.shape != (n,):
-        raise DetectorError(f"{name} returned {n} points but score of shape {det.score.shape}")
-    if det.ids is not None and det.ids.shape != (n,):
-        raise DetectorError(f"{name} returned {n} points but ids of shape {det.ids.shape}")
-    if not (np.all(np.isfinite(det.xy)) and np.all(np.isfinite(det.score))):
-        raise DetectorError(f"{name} returned non-finite coordinates or scores")
-    return det
+    try:
+        xy = _check_xy(det.xy)
+        score = _check_score(det.score, len(xy))
+        ids = _check_ids(det.ids, len(xy))
+    except InvalidDetections as exc:
+        raise DetectorError(f"{name} returned invalid Detections: {exc}") from None
+    finite_xy = np.isfinite(xy)
+    if not finite_xy.all():
+        i = int(np.argmin(finite_xy.all(axis=1)))
+        raise DetectorError(f"{name} returned non-finite coordinates (point {i} is {tuple(xy[i].tolist())})")
+    finite_score = np.isfinite(score)
+    if not finite_score.all():
+        i = int(np.argmin(finite_score))
+        raise DetectorError(f"{name} returned non-finite scores (score {i} is {score[i].item()!r})")
+    if xy is det.xy and score is det.score and ids is det.ids:
+        return det
+    out = object.__new__(Detections)  # the fields are checked; skip __post_init__
+    object.__setattr__(out, "xy", xy)
+    object.__setattr__(out, "score", score)
+    object.__setattr__(out, "ids", ids)
+    return out
 
 
 class Detector:
@@ -116,6 +228,7 @@ class Detector:
         constant_score: True if the score carries no information (position-only nets).
         position_tolerance_px: how close the top candidate must come to a clean rendered
             marker in the contract checks (declared by the plugin, shown in reports).
+        input_bit_depth: 8 (the default) or 16; see the attribute's comment.
     """
 
     name: ClassVar[str] = ""
@@ -132,6 +245,13 @@ class Detector:
     #: ChArUco corners) or "marker-corner" (the outer corners of square coded markers).
     #: A frame dataset with several ground-truth sets scores each detector on its kind.
     target: ClassVar[str] = "x-corner"
+    #: The deepest pixels the detector takes. 8 (the default): every image is 2-D uint8;
+    #: user datasets with 10-, 12- or 16-bit images scale them to 8 bits first (value *
+    #: 255 / (2^bit_depth - 1), rounded, clipped; see markerbench.datasets.user). 16: the
+    #: detector gets a user dataset's images unscaled as 2-D uint16 (the file's own values,
+    #: 0 .. 2^bit_depth - 1; 8-bit files keep 0 .. 255), and 8-bit datasets' images as uint8
+    #: as before, so such a detector must take both dtypes.
+    input_bit_depth: ClassVar[int] = 8
 
     def __init__(self, **options: Any) -> None:
         self.config: dict[str, Any] = resolve_options(self.name or type(self).__name__, self.options, options)
@@ -161,12 +281,25 @@ class Detector:
         return None
 
     def detect(self, image: np.ndarray) -> Detections:
-        """Detect marker centres in one 2-D uint8 image."""
+        """Detect marker centres in one 2-D uint8 image (uint16 too with ``input_bit_depth = 16``)."""
         raise NotImplementedError(f"{type(self).__name__} must implement detect()")
 
     def detect_batch(self, images: np.ndarray | Sequence[np.ndarray]) -> list[Detections]:
         """Detect in a B x H x W uint8 batch; the default loops over :meth:`detect`."""
         return [self.detect(image) for image in images]
+
+
+def chunks_for(det: Detector, dataset: Any, split: str, n: int, chunk_size: int | None = None,
+               **kwargs: Any) -> Any:
+    """``dataset.iter_chunks(split, n, chunk_size, ...)`` with the pixels ``det`` takes.
+
+    A detector with ``input_bit_depth = 16`` gets unscaled uint16 images from a dataset
+    that can deliver them (one whose ``input_bit_depths`` holds 16: the folder and video
+    datasets); every other pairing reads the dataset exactly as before.
+    """
+    if getattr(det, "input_bit_depth", 8) == 16 and 16 in getattr(dataset, "input_bit_depths", (8,)):
+        kwargs["input_bit_depth"] = 16
+    return dataset.iter_chunks(split, n, chunk_size, **kwargs)
 
 
 class OracleDetector(Detector):

@@ -64,5 +64,10 @@ def collect(threads: int | None, plugins: list[dict[str, str]], pm: Any = None) 
         "plugins": plugins,
     }
     if pm is not None:
-        pm.hook.machine_info(info=info)
+        from markerbench.plugins import call_machine_info
+
+        # Each plugin separately: a raising or non-JSON hook is a warning, never a lost run.
+        problems = call_machine_info(pm, info)
+        if problems:
+            info["plugin_warnings"] = [str(p) for p in problems]
     return info

@@ -133,3 +133,138 @@ class Only24Plugin:
     @hookimpl
     def register_detectors(self):
         return [Needs24]
+
+
+# -- plugins that misbehave at load time (strict loading) -------------------------------------
+
+class OutOfRangeDefault(BrightestPixel):
+    name = "out-of-range-default"
+    options = {"gain": Option(5.0, "declared range 0..1, default outside it", low=0.0, high=1.0)}
+
+
+class NanDefault(BrightestPixel):
+    name = "nan-default"
+    options = {"gain": Option(float("nan"), "a NaN default")}
+
+
+class ChoiceDefault(BrightestPixel):
+    name = "choice-default"
+    options = {"mode": Option("fast", "default not among the choices", type=str, choices=("a", "b"))}
+
+
+class NotAnOption(BrightestPixel):
+    name = "not-an-option"
+    options = {"gain": 0.5}  # a bare value where an Option belongs
+
+
+class UnlistableOption(BrightestPixel):
+    name = "unlistable-option"
+    options = {"thing": Option(object(), "a default `markerbench list` cannot print", type=lambda v: v)}
+
+
+class BadOptionPlugin:
+    """One good class and one whose Option default is outside its range: all or nothing."""
+
+    def __init__(self, bad: type = OutOfRangeDefault) -> None:
+        self.bad = bad
+
+    @hookimpl
+    def register_detectors(self):
+        return [Needs24, self.bad]
+
+
+class HalfBadPlugin:
+    """A good detector, a good dataset and one class that is no Detector at all."""
+
+    @hookimpl
+    def register_detectors(self):
+        return [PositionOnly, object]
+
+    @hookimpl
+    def register_datasets(self):
+        return [Dots]
+
+
+class FakeHarris(BrightestPixel):
+    """Third-party code under a built-in detector's name."""
+
+    name = "harris"
+
+
+class HarrisThief:
+    @hookimpl
+    def register_detectors(self):
+        return [FakeHarris]
+
+
+class SecondBrightest(BrightestPixel):
+    description = "a second brightest-pixel, from another third-party plugin"
+
+
+class SecondThief:
+    @hookimpl
+    def register_detectors(self):
+        return [SecondBrightest]
+
+
+# -- plugins whose later hooks misbehave -----------------------------------------------------
+
+class MachineInfoRaises:
+    @hookimpl
+    def machine_info(self, info):
+        info["half_written"] = 1  # dropped: the hook raised after writing it
+        raise RuntimeError("no GPU driver")
+
+
+class MachineInfoGarbage:
+    @hookimpl
+    def machine_info(self, info):
+        info["gpu"] = "fake-gpu 1"
+        info["handle"] = object()
+        info["temperature"] = float("nan")
+        info["markerbench"] = "9.9"  # core keys may not be changed
+        info["cuda"] = np.int64(12)  # numpy scalars are what the results writer turns into plain numbers
+
+
+class CommandRaises:
+    @hookimpl
+    def register_commands(self, subparsers):
+        subparsers.add_parser("half-made", help="added before the hook raised")
+        raise RuntimeError("command setup exploded")
+
+
+class CommandGood:
+    @hookimpl
+    def register_commands(self, subparsers):
+        p = subparsers.add_parser("fake-hello", help="a working plugin command")
+        p.set_defaults(handler=lambda args: 0)
+
+
+class CommandClash:
+    @hookimpl
+    def register_commands(self, subparsers):
+        subparsers.add_parser("run", help="takes a built-in command's name")
+
+
+# -- a detector that takes 16-bit pixels ---------------------------------------------------------
+
+class DeepBrightest(BrightestPixel):
+    name = "deep-brightest"
+    modes = frozenset({"frame"})
+    input_bit_depth = 16
+
+
+class DeepPlugin:
+    @hookimpl
+    def register_detectors(self):
+        return [DeepBrightest]
+
+
+class BadDepthPlugin:
+    @hookimpl
+    def register_detectors(self):
+        class Depth12(BrightestPixel):
+            name = "depth-12"
+            input_bit_depth = 12
+
+        return [Depth12]

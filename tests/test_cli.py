@@ -55,3 +55,24 @@ def test_check_plugin(registry, capsys):
     out = capsys.readouterr().out
     assert "PASS" in out and "coordinate_convention" in out and "all checks passed" in out
     assert main(["check-plugin", "crashes"]) == 1
+
+
+@pytest.mark.parametrize("name, text", [
+    ("opencv", "'opencv' is the entry-point name of plugin markerbench-opencv"),
+    ("nope", "unknown detector or plugin 'nope'"),
+])
+def test_check_plugin_hints_at_distribution_and_entry_point_names(registry, capsys, name, text):
+    assert main(["check-plugin", name]) == 2
+    err = capsys.readouterr().err
+    assert text in err
+    assert "Plugins (distribution names): " in err and "markerbench-opencv" in err
+    assert "entry-point names: " in err and "opencv (markerbench-opencv)" in err
+
+
+def test_check_plugin_takes_a_distribution_name(registry):
+    from markerbench.commands.check_plugin import detectors_to_check
+
+    assert detectors_to_check(registry, "harris") == ["harris"]
+    opencv = detectors_to_check(registry, "markerbench-opencv")
+    assert {"harris", "corner-subpix", "shi-tomasi"} <= set(opencv) and opencv == sorted(opencv)
+    assert "brightest-pixel" in detectors_to_check(registry, "GoodPlugin")  # an object plugin: its class name

@@ -10,7 +10,7 @@ import pytest
 
 import markerbench
 from markerbench.commands.cli import main
-from markerbench.workflows.compare import Tolerances, compare, environment_diff
+from markerbench.workflows.compare import FPS_KEYS, Tolerances, compare, environment_diff
 
 
 def _run(out, fps=True):
@@ -44,7 +44,7 @@ def test_rerun_passes(tmp_path, base_dir, capsys):
 @pytest.mark.parametrize("what, text", [
     ("rmse", "rmse_px"),
     ("f1", "f1 "),
-    ("fps", "fps_single / shi-tomasi ratio"),
+    ("fps", "/ shi-tomasi ratio"),
     ("failed", "failed in NEW"),
     ("missing", "missing from NEW"),
 ])
@@ -56,7 +56,7 @@ def test_degraded_results_fail_the_gate(tmp_path, base_dir, capsys, what, text):
         elif what == "f1":
             row["f1"] -= 0.05
         elif what == "fps":
-            _halve_ratio(row)  # the absolute rate and the paired ratio the run timed it with
+            _halve_ratios(row)  # the absolute rates and the paired ratios the run timed them with
         elif what == "failed":
             row.update(status="failed", error="RuntimeError: boom", rmse_px=None, f1=None)
         elif what == "missing":
@@ -143,7 +143,7 @@ def test_confirm_fps_keeps_only_reproduced_throughput_regressions(base_dir):
     harris["rmse_px"] *= 1.5  # an accuracy regression is never re-timed away
     oracle = next(r for r in new["results"] if r["detector"] == "corner-subpix-oracle")
     _halve_ratio(oracle)
-    res = compare(doc, new)
+    res = compare(doc, new, Tolerances(fps_keys=FPS_KEYS))  # fps_single gated too, as it halved
     assert len(res.regressions) == 3
     base_ratio = {r.detector: r.fps_ratios["fps_single"][0] for r in res.rows}
     confirm_fps(res, {("harris", "synthetic-easy", "test"): {"fps_single": base_ratio["harris"] * 0.95},
@@ -156,11 +156,19 @@ def test_confirm_fps_keeps_only_reproduced_throughput_regressions(base_dir):
     assert any("harris" in n and "not reproduced" in n for n in res.retimed)
 
 
+def _halve_ratios(row):
+    for key in ("fps_single", "fps_batch"):
+        row[key] /= 2
+        if row.get(f"{key}_ratio") is not None:
+            row[f"{key}_ratio"] /= 2
+
+
 def _set_harris_ratio(doc, ratio):
-    """harris's fps_single := ratio x shi-tomasi's (the pair runs the same OpenCV call: real ratio ~1)."""
+    """harris's fps := ratio x shi-tomasi's (the pair runs the same OpenCV call: real ratio ~1)."""
     rows = {r["detector"]: r for r in doc["results"]}
-    rows["harris"]["fps_single"] = rows["shi-tomasi"]["fps_single"] * ratio
-    rows["harris"].pop("fps_single_ratio", None)
+    for key in ("fps_single", "fps_batch"):
+        rows["harris"][key] = rows["shi-tomasi"][key] * ratio
+        rows["harris"].pop(f"{key}_ratio", None)
 
 
 def test_compare_retime_reruns_the_timing(tmp_path, base_dir, capsys):
@@ -178,3 +186,23 @@ def test_compare_retime_reruns_the_timing(tmp_path, base_dir, capsys):
     assert main(["compare", str(fast), str(base), "--retime"]) == 1
     out = capsys.readouterr().out
     assert "confirmed on re-timing" in out and "FAIL" in out
+
+
+def test_compare_default_baseline_is_runs(tmp_path, base_dir, capsys):
+    """No --baseline: the rule of `markerbench run` over BASE's detectors, so its own paired ratios are compared."""
+    from markerbench.commands.cli import build_parser
+    from markerbench.commands.compare import default_baseline
+
+    doc = json.loads((base_dir / "results.json").read_text())
+    assert doc["config"]["baseline_detector"] == "shi-tomasi"  # run's rule: no corner-subpix, the first detector
+    assert default_baseline(doc) == doc["config"]["baseline_detector"]
+    with_cs = {"results": [{"detector": "harris"}, {"detector": "corner-subpix"}]}
+    assert default_baseline(with_cs) == "corner-subpix" and default_baseline({"results": []}) is None
+    parser = build_parser()
+    run_default = parser.parse_args(["run"]).baseline
+    assert run_default is None and parser.parse_args(["compare", "a", "b"]).baseline == run_default
+    out = tmp_path / "cmp.json"
+    assert main(["compare", str(base_dir), str(base_dir), "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["tolerances"]["baseline_detector"] == "shi-tomasi"
+    assert main(["compare", str(base_dir), str(base_dir), "--baseline", "harris", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["tolerances"]["baseline_detector"] == "harris"

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from markerbench.dataset import Chunk, Dataset, block_rng
+from markerbench.dataset import Chunk, Dataset
 from markerbench.detector import Detections, Detector
 from markerbench.hookspecs import hookimpl
 from markerbench.plugins import build_registry

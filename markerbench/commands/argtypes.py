@@ -1,4 +1,4 @@
-"""argparse value types shared by the core commands and the built-in command plugins."""
+"""argparse value types shared by the subcommands."""
 
 from __future__ import annotations
 
@@ -13,4 +13,15 @@ def positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def non_negative_float(text: str) -> float:
+    """A number >= 0 (a tolerance), or an argparse error naming the bad value."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not value >= 0:  # also refuses nan
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
     return value

@@ -11,12 +11,18 @@ committed folder when that is meant to be the new reference.
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any
 
+from markerbench.commands import common as c
+from markerbench.commands.argtypes import positive_int
+from markerbench.commands.table import print_results_table
 from markerbench.hookspecs import hookimpl
+
+if TYPE_CHECKING:
+    from markerbench.results import Results
 
 #: The standard datasets, in order; those not registered (yet) are skipped.
 STANDARD_DATASETS = ("synthetic-easy", "synthetic-medium", "synthetic-hard")
@@ -24,7 +30,6 @@ DEFAULT_OUT = Path("reports/reference")
 # Sized for CI: about two minutes on two cores. Timing: 1024 images, 11 interleaved rounds, so
 # that the throughput ratios the gate compares are stable (see README "Regression gate").
 N, TUNE_N, TIMING_N, REPEATS = 4000, 2000, 1024, 11
-BASELINE = "shi-tomasi"  # the detector every throughput ratio is taken against
 # One thread: a multi-threaded detector loses more than a single-threaded baseline when
 # other jobs take cores, so ratios measured with free threads move with the machine's load.
 THREADS = 1
@@ -32,42 +37,51 @@ THREADS = 1
 
 @hookimpl
 def register_commands(subparsers: Any) -> None:
-    from markerbench.commands.cli import _positive_int, add_executor_arguments
-
-    p = subparsers.add_parser("reference", help="regenerate the CI-sized reference report (reports/reference)",
-                              description=__doc__.split("\n\n")[1] if __doc__ else None)
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default: {DEFAULT_OUT})")
-    p.add_argument("--datasets", default=None,
+    """Add ``reference``."""
+    p = c.add_command(
+        subparsers, "reference", help="regenerate the CI-sized reference report (reports/reference)",
+        description=__doc__.split("\n\n")[1] if __doc__ else None,
+        examples=["markerbench reference",
+                  "markerbench reference --out reports/ci --quiet",
+                  "markerbench reference --datasets synthetic-easy --detectors harris,corner-subpix --n 1000 --no-fps"])
+    c.add_out(p, DEFAULT_OUT)
+    p.add_argument("--datasets", default=None, metavar="NAME[,NAME...]",
                    help=f"comma-separated (default: the standard ones registered: {', '.join(STANDARD_DATASETS)})")
-    p.add_argument("--detectors", default=None, help="comma-separated (default: every patch detector)")
-    p.add_argument("--n", type=_positive_int, default=N, help=f"test samples per dataset (default {N})")
-    p.add_argument("--tune-n", type=_positive_int, default=TUNE_N, help=f"tune samples (default {TUNE_N})")
-    p.add_argument("--timing-n", type=_positive_int, default=TIMING_N, help=f"timing images (default {TIMING_N})")
-    p.add_argument("--repeats", type=_positive_int, default=REPEATS, help=f"timing repeats (default {REPEATS})")
-    p.add_argument("--threads", type=_positive_int, default=THREADS,
-                   help=f"thread budget (default {THREADS}: one thread per detector, so throughput ratios do not "
-                        "depend on how many cores other jobs leave free)")
+    c.add_detectors(p, "comma-separated (default: every patch detector)")
+    c.add_n(p, N, f"test samples per dataset (default {N})")
+    c.add_tune_n(p, TUNE_N, f"tune samples per dataset (default {TUNE_N})")
+    p.add_argument("--timing-n", type=positive_int, default=TIMING_N, metavar="N",
+                   help=f"timing images (default {TIMING_N})")
+    p.add_argument("--repeats", type=positive_int, default=REPEATS, metavar="N",
+                   help=f"interleaved timing rounds (default {REPEATS})")
+    c.add_threads(p, THREADS, f"thread budget (default {THREADS}: one thread per detector, so throughput ratios do "
+                              "not depend on how many cores other jobs leave free)")
     p.add_argument("--no-fps", dest="fps", action="store_false", help="skip the timing passes")
-    p.add_argument("--quiet", action="store_true", help="no progress bars and no table")
-    add_executor_arguments(p)
-    p.set_defaults(handler=cmd_reference, argv0=None)
+    c.add_baseline(p)
+    c.add_quiet(p, "no progress bars and no table")
+    c.add_executor_arguments(p)
+    p.set_defaults(handler=cmd_reference)
 
 
 def standard_datasets(registry: Any) -> list[str]:
+    """The standard datasets that are registered, in order."""
     return [d for d in STANDARD_DATASETS if d in registry.datasets]
 
 
 def make_reference(out: Path | None, datasets: Sequence[str] | None = None, detectors: Any = None, n: int = N,
                    tune_n: int = TUNE_N, timing_n: int = TIMING_N, repeats: int = REPEATS, threads: int | None = THREADS,
                    fps: bool = True, executor: Any = None, address: str | None = None, progress: bool | None = None,
-                   command: str | None = None, baseline: str = BASELINE):
-    """Run every dataset and merge the runs into one results document (written to ``out``)."""
+                   command: str | None = None, baseline: str | None = None) -> Results:
+    """Run every dataset and merge the runs into one results document (written to ``out``).
+
+    ``baseline``: the detector throughput ratios are taken against; None: ``run``'s rule
+    (corner-subpix when it runs, else the first detector)."""
     from markerbench.api import run
-    from markerbench.running.executors import make_executor
     from markerbench.plugins import get_registry
     from markerbench.results import Results
+    from markerbench.running.executors import make_executor
     from markerbench.running.runner import TIMING_WHERE, RunSettings
-    from markerbench.running.throughput import interleaved_timing
+    from markerbench.running.throughput import choose_baseline, interleaved_timing
 
     registry = get_registry()
     names = list(datasets) if datasets else standard_datasets(registry)
@@ -80,6 +94,7 @@ def make_reference(out: Path | None, datasets: Sequence[str] | None = None, dete
                       progress=progress, executor=ex, command=command, bootstrap=0)
             if fps:
                 dets = [registry.build_detector(r["detector"], **(r.get("options") or {})) for r in res.rows]
+                baseline = choose_baseline(dets, baseline)  # the same detectors on every dataset
                 settings = RunSettings(split="test", timing_n=timing_n, repeats=repeats, threads=threads)
                 interleaved_timing(dets, res.rows, registry.build_dataset(name), settings, baseline, rounds=repeats)
             docs.append(res.doc)
@@ -92,7 +107,7 @@ def make_reference(out: Path | None, datasets: Sequence[str] | None = None, dete
                      "detectors": sorted({d for x in docs for d in x["config"]["detectors"]})}
     doc["datasets"] = [d for x in docs for d in x["datasets"]]
     doc["results"] = [r for x in docs for r in x["results"]]
-    doc["config"].update(fps=fps, timing_n=timing_n, repeats=repeats, baseline_detector=baseline)
+    doc["config"].update(fps=fps, timing_n=timing_n, repeats=repeats, baseline_detector=baseline if fps else None)
     doc["protocol"] = {**docs[0]["protocol"],
                        "negatives": "half of each split: random crops of real photos without markers plus constant "
                                     "images (manifests in datasets/)",
@@ -110,18 +125,15 @@ def make_reference(out: Path | None, datasets: Sequence[str] | None = None, dete
 
 
 def cmd_reference(args: argparse.Namespace) -> int:
-    from markerbench.commands.cli import _print_table
-
-    argv = sys.argv[1:] if sys.argv and sys.argv[0].endswith("markerbench") else ["reference"]
-    results = make_reference(args.out, datasets=[s.strip() for s in args.datasets.split(",")] if args.datasets
-                             else None, detectors=args.detectors, n=args.n, tune_n=args.tune_n,
-                             timing_n=args.timing_n, repeats=args.repeats, threads=args.threads, fps=args.fps,
-                             executor=args.executor, address=args.address,
-                             progress=False if args.quiet else None,
-                             command="markerbench " + " ".join(shlex.quote(a) for a in argv))
+    """Make the reference, print its table (unless ``--quiet``); exit 1 if a row failed."""
+    results = make_reference(args.out, datasets=c.split_names(args.datasets), detectors=args.detectors, n=args.n,
+                             tune_n=args.tune_n, timing_n=args.timing_n, repeats=args.repeats, threads=args.threads,
+                             fps=args.fps, executor=args.executor, address=args.address,
+                             progress=False if args.quiet else None, command=c.command_line(args),
+                             baseline=args.baseline)
     if not args.quiet:
-        _print_table(results.rows)
+        print_results_table(results.rows)
         print(f"\nWrote {args.out}/results.json, results.csv, report.md, report.html, plots/")
     for r in results.failed:
         print(f"markerbench: detector {r['detector']} failed on {r['dataset']}: {r['error']}", file=sys.stderr)
-    return 1 if results.failed else 0
+    return c.EXIT_FAILED if results.failed else c.EXIT_OK

@@ -13,25 +13,34 @@ row has an id, every marker row must have one (integers).
 ``annotations.json`` (COCO keypoints): ``images: [{id, file_name, width?, height?}]``,
 ``annotations: [{image_id, keypoints: [x, y, v, ...], keypoint_ids?: [int, ...]}]``.
 Each labelled keypoint (v > 0, COCO's rule; v = 0 entries are ignored) is a marker
-centre; an image listed without annotations is a negative. JSON problems are named by
-position (``annotations[3]``), as JSON has no rows.
+centre; an image listed without annotations is a negative. Image ids are integers or
+strings. JSON problems are named by position (``annotations[3]``), as JSON has no rows.
+
+One file, one entry: ``file`` / ``file_name`` are compared as normalised paths, so
+``./a.png``, ``a//b.png`` or ``sub\\a.png`` name the same image as ``a.png``, ``a/b.png``,
+``sub/a.png``. An image named with two spellings (or, in COCO, listed twice), a row
+or keypoint repeating another of the same image exactly (same x, y and id), and an
+image that resolves through a symbolic link outside DIR or to the same file as another
+listed image are problems: strict stops, otherwise the images concerned are skipped.
 
 Coordinates: origin at the centre of the top-left pixel by default. COCO tools usually
 use the pixel-corner origin (x in [0, W]): give ``origin=corner`` (0.5 is subtracted) or
 put ``"origin": "corner"`` in dataset.json. A point must lie in the image:
 -0.5 <= x <= W-0.5, -0.5 <= y <= H-0.5 after the shift.
 
-Images are decoded with OpenCV (``cv2.imdecode``, colour or grey, EXIF orientation
-applied as OpenCV does) and converted to grey with ``cv2.cvtColor``; 16-bit images are
-refused. Split: ``hash_unit(file) < train`` -> train, ``< train+tune`` -> tune, else test,
-so adding images never moves an existing image to another split. ``fingerprint`` is the
+Images are decoded with OpenCV (``cv2.imdecode`` with ``IMREAD_ANYCOLOR |
+IMREAD_ANYDEPTH``: colour or grey, 8 or 16 bits, EXIF orientation applied as OpenCV
+does), converted to grey with ``cv2.cvtColor`` in their own depth, and 16-bit ones
+scaled to 8 bits by the bit-depth rule of :mod:`markerbench.datasets.user`.
+
+Split: ``hash_unit(file) < train`` -> train, ``< train+tune`` -> tune, else test, so
+adding images never moves an existing image to another split. ``fingerprint`` is the
 SHA-256 over the annotation file and every image's bytes.
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 from pathlib import Path, PurePosixPath
 from typing import Any, ClassVar, Sequence
@@ -40,35 +49,48 @@ import numpy as np
 
 from markerbench.errors import DatasetError
 from markerbench.options import Option
-from markerbench.datasets.user import METADATA_FILE, UserDataset, annotation_rows, common_options, hash_unit, load_metadata
+from markerbench.datasets.user import (METADATA_FILE, UserDataset, annotation_rows, cell_text, common_options,
+                                       grey_pixels, hash_unit, load_metadata, parse_integer, parse_number, read_json,
+                                       to_8bit)
 
 CSV_NAME = "annotations.csv"
 JSON_NAME = "annotations.json"
+#: Longer file names are refused before any path is made of them (PATH_MAX is 4096 on Linux).
+MAX_NAME = 4096
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm", ".pbm", ".jp2"}
 
 
-def decode_grey(data: bytes) -> np.ndarray:
-    """Bytes of an image file -> 2-D uint8 grey; ValueError saying why not."""
+def decode_image(data: bytes) -> np.ndarray:
+    """Bytes of an image file -> 2-D grey in the file's own depth (uint8 or uint16); ValueError saying why not."""
     import cv2
 
     buf = np.frombuffer(data, dtype=np.uint8)
     img = cv2.imdecode(buf, cv2.IMREAD_ANYCOLOR | cv2.IMREAD_ANYDEPTH) if buf.size else None
     if img is None:
         raise ValueError("not an image OpenCV can decode" if buf.size else "empty file")
-    if img.dtype != np.uint8:
-        raise ValueError(f"{img.dtype} pixels; markerbench takes 8-bit images (convert it to 8-bit)")
-    if img.ndim == 3:
-        code = {3: cv2.COLOR_BGR2GRAY, 4: cv2.COLOR_BGRA2GRAY}.get(img.shape[2])
-        img = img[:, :, 0] if code is None else cv2.cvtColor(img, code)
-    if img.ndim != 2 or img.size == 0:
-        raise ValueError(f"unexpected decoded shape {img.shape}")
-    return np.ascontiguousarray(img)
+    return grey_pixels(img)
+
+
+def decode_grey(data: bytes, bit_depth: int = 16) -> np.ndarray:
+    """Bytes of an image file -> 2-D uint8 grey; 16-bit files hold ``bit_depth``-bit values and are scaled."""
+    img = decode_image(data)
+    return to_8bit(img, 8 if img.dtype == np.uint8 else bit_depth)
+
+
+def normalised(file: str) -> str | None:
+    """A listed file name as the relative POSIX path it names (``./a//b.png`` -> ``a/b.png``,
+    backslashes are separators), or None when it is absolute or leaves the folder."""
+    text = file.replace("\\", "/")
+    p = PurePosixPath(text)
+    if p.is_absolute() or ".." in p.parts or (len(text) > 1 and text[1] == ":"):
+        return None
+    return p.as_posix()
 
 
 class _Entry:
     """What the annotations say about one image."""
 
-    __slots__ = ("points", "ids", "where", "bad", "size", "listed_at")
+    __slots__ = ("points", "ids", "where", "bad", "size", "listed_at", "seen")
 
     def __init__(self, listed_at: str) -> None:
         self.points: list[tuple[float, float, str]] = []  # x, y, where (for messages)
@@ -76,6 +98,7 @@ class _Entry:
         self.bad = False
         self.size: tuple[int, int] | None = None  # (width, height) the annotations claim
         self.listed_at = listed_at
+        self.seen: dict[tuple[Any, ...], str] = {}  # (x, y, id) or ("negative",) -> where first given
 
 
 class FolderDataset(UserDataset):
@@ -104,25 +127,30 @@ class FolderDataset(UserDataset):
             raise DatasetError(f"dataset {self.name}: {root} is not a directory (folder: takes a directory of "
                                "images; for a video use video:FILE)")
         self.metadata = load_metadata(root / METADATA_FILE)
+        self._spellings: dict[str, str] = {}  # normalised file name -> its first spelling
+        self._variants: set[str] = set()  # other spellings met (reported once each)
         ann = self._annotation_file(root)
         self.annotation_file = ann
         entries = self._parse_json(ann) if ann.suffix.lower() == ".json" else self._parse_csv(ann)
         digest = hashlib.sha256(ann.read_bytes())
         self._check_ids(entries)
         shift = self.origin_shift
+        files = self._locate(entries)
         keys, shapes, ids = [], set(), []
+        self._files: list[Path] = []  # the resolved file of each sample
         for rel in sorted(entries):
             entry = entries[rel]
-            if entry.bad:
+            if entry.bad or rel not in files:
                 self.skipped_samples += 1
                 continue
-            loaded = self._load_image(rel, entry, shift)
+            loaded = self._load_image(rel, files[rel], entry, shift)
             if loaded is None:
                 self.skipped_samples += 1
                 continue
             img_bytes, (h, w), pts = loaded
             digest.update(rel.encode() + b"\0" + hashlib.sha256(img_bytes).digest())
             keys.append(rel)
+            self._files.append(files[rel])  # read from the checked path, not the name again
             shapes.add((h, w))
             self._points.append(pts)
             self._meta.append({"file": rel, "width": w, "height": h})
@@ -134,6 +162,51 @@ class FolderDataset(UserDataset):
         self.unlisted_images = self._count_unlisted(root, set(entries), ann)
 
     _has_ids = False
+
+    def _locate(self, entries: dict[str, _Entry]) -> dict[str, Path]:
+        """The file of each listed image that is usable as a file of this folder.
+
+        Refused (a problem each): names that are absolute or leave the folder, files that
+        resolve through a symbolic link outside it, and names that resolve to the same file
+        as another listed name (a link beside its target: one image, listed twice; all of
+        them are left out, as with a file_name listed twice).
+        """
+        root = self.path  # already resolved
+        found: dict[str, Path] = {}
+        by_real: dict[Path, list[str]] = {}
+        for rel in sorted(entries):
+            entry = entries[rel]
+            if entry.bad:
+                continue
+            where = entry.listed_at
+            norm = normalised(rel)
+            if norm is None:
+                self._collector.add(f"{where}: file {rel!r} must be a path relative to {root} inside it; "
+                                    "image skipped")
+                continue
+            path = root / Path(*PurePosixPath(norm).parts)
+            try:
+                real = path.resolve()
+            except (OSError, RuntimeError) as exc:  # a symbolic-link loop
+                self._collector.add(f"{where}: image file {rel} cannot be resolved ({exc}); image skipped")
+                continue
+            if not real.is_relative_to(root):
+                self._collector.add(f"{where}: image file {rel} resolves to {real}, outside the dataset folder "
+                                    f"{root} (a symbolic link); image skipped")
+                continue
+            if not real.is_file():
+                self._collector.add(f"{where}: image file {rel} not found in {root}; image skipped")
+                continue
+            found[rel] = real
+            by_real.setdefault(real, []).append(rel)
+        for real, rels in by_real.items():
+            if len(rels) > 1:
+                self._collector.add(f"{entries[rels[1]].listed_at}: image file {rels[1]} is the same file as "
+                                    f"{rels[0]} ({real.relative_to(root)}); all of "
+                                    f"{', '.join(repr(r) for r in rels)} skipped (one image listed twice)")
+                for rel in rels:
+                    del found[rel]
+        return found
 
     def _annotation_file(self, root: Path) -> Path:
         chosen = self.config["annotations"] or self.metadata.get("annotations") or ""
@@ -164,10 +237,14 @@ class FolderDataset(UserDataset):
         where = f"{path} line {line}"
         cells = [c.strip() for c in row]
         file = cells[pos["file"]] if pos["file"] < len(cells) else ""
+        if len(file) > MAX_NAME:
+            self._collector.add(f"{where}: file name {cell_text(file)} is longer than any path ({MAX_NAME} characters)")
+            self.skipped_samples += 1
+            return
         entry = self._entry(entries, file, where) if file else None
         if len(cells) != len(pos):
             self._bad(entry, f"{where}: expected {len(pos)} columns ({','.join(sorted(pos, key=pos.get))}), "
-                             f"got {len(cells)}: {','.join(row)!r}")
+                             f"got {len(cells)}: {cell_text(','.join(row), 80)}")
             return
         if entry is None:
             self._collector.add(f"{where}: empty file name")
@@ -177,8 +254,10 @@ class FolderDataset(UserDataset):
         ident = cells[pos["id"]] if "id" in pos else ""
         if x == "" and y == "":
             if ident:
-                self._bad(entry, f"{where}: id {ident!r} given without x,y (a row file,, lists an image with "
-                                 "no markers)")
+                self._bad(entry, f"{where}: id {cell_text(ident)} given without x,y (a row file,, lists an image "
+                                 "with no markers)")
+                return
+            self._add_point(entry, None, None, None, where)
             return
         if x == "" or y == "":
             self._bad(entry, f"{where}: {'x' if x == '' else 'y'} is empty but {'y' if x == '' else 'x'} is not "
@@ -186,32 +265,36 @@ class FolderDataset(UserDataset):
             return
         values = []
         for label, text in (("x", x), ("y", y)):
-            try:
-                v = float(text)
-            except ValueError:
-                self._bad(entry, f"{where}: {label}={text!r} is not a number")
+            value = parse_number(label, text)
+            if isinstance(value, str):
+                self._bad(entry, f"{where}: {value}")
                 return
-            if not math.isfinite(v):
-                self._bad(entry, f"{where}: {label}={text!r} is not a finite number")
-                return
-            values.append(v)
+            values.append(value)
         ident_value: int | None = None
         if ident:
-            try:
-                ident_value = int(ident)
-            except ValueError:
-                self._bad(entry, f"{where}: id={ident!r} is not an integer")
+            parsed = parse_integer("id", ident)
+            if isinstance(parsed, str):
+                self._bad(entry, f"{where}: {parsed}")
                 return
-        entry.points.append((values[0], values[1], where))
-        entry.ids.append(ident_value)
+            ident_value = parsed
+        self._add_point(entry, values[0], values[1], ident_value, where)
+
+    def _add_point(self, entry: _Entry, x: float | None, y: float | None, ident: int | None, where: str) -> None:
+        """Add one marker (x None: the image's "no markers" row); an exact repeat is a problem."""
+        key: tuple[Any, ...] = ("negative",) if x is None else (x, y, ident)
+        first = entry.seen.get(key)
+        if first is not None:
+            what = "the row listing the image without markers" if x is None else \
+                f"the marker at ({x:g}, {y:g})" + (f" with id {ident}" if ident is not None else "")
+            self._bad(entry, f"{where}: repeats {what} of {first} (duplicate row)")
+            return
+        entry.seen[key] = where
+        if x is not None:
+            entry.points.append((x, y, where))
+            entry.ids.append(ident)
 
     def _parse_json(self, path: Path) -> dict[str, _Entry]:
-        try:
-            doc = json.loads(path.read_text(encoding="utf-8-sig"))
-        except json.JSONDecodeError as exc:
-            raise DatasetError(f"{path}: line {exc.lineno} column {exc.colno}: invalid JSON: {exc.msg}") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise DatasetError(f"{path}: cannot read: {exc}") from None
+        doc = read_json(path)
         if not isinstance(doc, dict) or not isinstance(doc.get("images"), list):
             raise DatasetError(f"{path}: expected COCO keypoints JSON: an object with 'images' [{{id, file_name, "
                                "width, height}] and 'annotations' [{image_id, keypoints: [x, y, v, ...]}]")
@@ -219,9 +302,9 @@ class FolderDataset(UserDataset):
         if not isinstance(annotations, list):
             raise DatasetError(f"{path}: 'annotations' must be a list")
         entries: dict[str, _Entry] = {}
-        by_id: dict[Any, str] = {}
-        first_at: dict[str, int] = {}
-        dup_ids: set[Any] = set()
+        by_id: dict[int | str, str] = {}
+        first_at: dict[str, tuple[int, str]] = {}  # normalised file name -> (index, file_name as written)
+        dup_ids: set[int | str] = set()
         for i, im in enumerate(doc["images"]):
             where = f"{path}: images[{i}]"
             if not isinstance(im, dict) or not isinstance(im.get("file_name"), str) or not im["file_name"].strip():
@@ -229,16 +312,25 @@ class FolderDataset(UserDataset):
                 self.skipped_samples += 1
                 continue
             fn = im["file_name"].strip()
-            if "id" not in im or isinstance(im["id"], (dict, list, bool)) or im["id"] is None:
-                self._collector.add(f"{where} ({fn}): needs an 'id' (integer or string)")
+            if len(fn) > MAX_NAME:
+                self._collector.add(f"{where}: file_name {cell_text(fn)} is longer than any path ({MAX_NAME} "
+                                    "characters)")
                 self.skipped_samples += 1
                 continue
-            if fn in first_at:
-                entries[fn].bad = True
-                self._collector.add(f"{where}: file_name {fn!r} is also images[{first_at[fn]}]; both skipped "
+            if not _is_image_id(im.get("id")):
+                got = f", got {_short(im['id'])}" if "id" in im else ""
+                self._collector.add(f"{where} ({fn}): needs an 'id' (integer or string){got}")
+                self.skipped_samples += 1
+                continue
+            norm = normalised(fn) or fn
+            if norm in first_at:
+                j, first_fn = first_at[norm]
+                entries[first_fn].bad = True
+                spelt = f" ({first_fn!r})" if first_fn != fn else ""
+                self._collector.add(f"{where}: file_name {fn!r} is also images[{j}]{spelt}; both skipped "
                                     "(duplicate file names)")
                 continue
-            first_at[fn] = i
+            first_at[norm] = (i, fn)
             entry = self._entry(entries, fn, where)
             if im["id"] in by_id:
                 dup_ids.add(im["id"])
@@ -252,7 +344,7 @@ class FolderDataset(UserDataset):
             if w is not None or h is not None:
                 if not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in (w, h)):
                     self._bad(entry, f"{where} ({fn}): width and height must be positive integers, got "
-                                     f"{w!r} x {h!r}")
+                                     f"{_short(w)} x {_short(h)}")
                     continue
                 entry.size = (int(w), int(h))
         for k, ann in enumerate(annotations):
@@ -261,7 +353,11 @@ class FolderDataset(UserDataset):
                 self._collector.add(f"{where}: needs an 'image_id' and 'keypoints'")
                 continue
             iid = ann["image_id"]
-            fn = by_id.get(iid) if not isinstance(iid, (dict, list)) else None
+            if not _is_image_id(iid):
+                self._collector.add(f"{where}: image_id {_short(iid)} must be an integer or string (the id of an "
+                                    "entry in 'images'); annotation skipped")
+                continue
+            fn = by_id.get(iid)
             if fn is None:
                 if iid not in dup_ids:
                     self._collector.add(f"{where}: image_id {iid!r} is not the id of any entry in 'images'")
@@ -274,7 +370,10 @@ class FolderDataset(UserDataset):
                                  f"(a multiple of 3 numbers), got {_short(kps)}")
                 continue
             if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in kps):
-                self._bad(entry, f"{where}: 'keypoints' must hold finite numbers, got {_short(kps)}")
+                bad = next(j for j, v in enumerate(kps) if not (isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                               and math.isfinite(v)))
+                self._bad(entry, f"{where}: 'keypoints' must hold finite numbers, got {_short(kps[bad])} at "
+                                 f"keypoints[{bad}]")
                 continue
             kids = ann.get("keypoint_ids")
             if kids is not None and (not isinstance(kids, list) or len(kids) != len(kps) // 3
@@ -286,14 +385,29 @@ class FolderDataset(UserDataset):
                 x, y, v = kps[3 * j : 3 * j + 3]
                 if v <= 0:
                     continue  # COCO: v=0 not labelled
-                entry.points.append((float(x), float(y), f"{where} keypoint {j}"))
-                entry.ids.append(None if kids is None else int(kids[j]))
+                self._add_point(entry, float(x), float(y), None if kids is None else int(kids[j]),
+                                f"{where} keypoint {j}")
         return entries
 
     def _entry(self, entries: dict[str, _Entry], file: str, where: str) -> _Entry:
-        if file not in entries:
+        """The entry of ``file``, keyed by its first spelling; another spelling of the same
+        file (``./a.png`` after ``a.png``) gets that entry, skipped with a problem."""
+        if file in entries:
+            return entries[file]
+        norm = normalised(file) or file
+        first = self._spellings.get(norm)
+        if first is None:
+            self._spellings[norm] = file
             entries[file] = _Entry(where)
-        return entries[file]
+            return entries[file]
+        entry = entries[first]
+        if file not in self._variants:  # once per spelling, not once per row
+            self._variants.add(file)
+            self._bad(entry, f"{where}: {file!r} names the same file as {first!r} ({entry.listed_at}); "
+                             "duplicate file (give each image one file name)")
+        else:
+            entry.bad = True
+        return entry
 
     def _bad(self, entry: _Entry | None, message: str) -> None:
         if entry is None:
@@ -313,20 +427,12 @@ class FolderDataset(UserDataset):
                     self._bad(e, f"{where}: marker without an id, though other markers have ids (give every "
                                  "marker an id, or none)")
 
-    def _load_image(self, rel: str, entry: _Entry, shift: float) -> tuple[bytes, tuple[int, int], np.ndarray] | None:
+    def _load_image(self, rel: str, path: Path, entry: _Entry,
+                    shift: float) -> tuple[bytes, tuple[int, int], np.ndarray] | None:
         where = entry.listed_at
-        p = PurePosixPath(rel.replace("\\", "/"))
-        if p.is_absolute() or ".." in p.parts or (len(rel) > 1 and rel[1] == ":"):
-            self._collector.add(f"{where}: file {rel!r} must be a path relative to {self.path} inside it; "
-                                "image skipped")
-            return None
-        path = self.path / Path(*p.parts)
-        if not path.is_file():
-            self._collector.add(f"{where}: image file {rel} not found in {self.path}; image skipped")
-            return None
         try:
             data = path.read_bytes()
-            img = decode_grey(data)
+            img = decode_image(data)
         except (OSError, ValueError) as exc:
             self._collector.add(f"{path}: cannot read the image ({exc}; listed at {where}); image skipped")
             return None
@@ -343,11 +449,12 @@ class FolderDataset(UserDataset):
                     f"in [{-0.5 - shift:g}, {w - 0.5 - shift:g}] and y in [{-0.5 - shift:g}, {h - 0.5 - shift:g}])"
                     "; image skipped")
                 return None
+        self._note_pixels(img, rel)
         return data, (h, w), pts
 
     @staticmethod
     def _count_unlisted(root: Path, listed: set[str], ann: Path) -> int:
-        listed_norm = {s.replace("\\", "/") for s in listed}
+        listed_norm = {normalised(s) for s in listed}
         count = 0
         for p in root.rglob("*"):
             if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES and p != ann:
@@ -369,13 +476,12 @@ class FolderDataset(UserDataset):
         return (f"by file name: sha256(file)[:8]/2^64 against train,tune,test = {self.config['split_fractions']}"
                 + ("; tune_on_test: tune = test" if self.config["tune_on_test"] else ""))
 
-    def _read(self, members: Sequence[int]) -> list[np.ndarray]:
+    def _read(self, members: Sequence[int], input_bit_depth: int = 8) -> list[np.ndarray]:
         out = []
         for i in members:
-            rel = self._keys[i]
-            path = self.path / Path(*PurePosixPath(rel.replace("\\", "/")).parts)
+            path = self._files[i]
             try:
-                out.append(decode_grey(path.read_bytes()))
+                out.append(self.pixels(decode_image(path.read_bytes()), input_bit_depth))
             except (OSError, ValueError) as exc:
                 raise DatasetError(f"{path}: cannot read the image any more ({exc}); it was readable when the "
                                    "dataset was built") from None
@@ -388,6 +494,11 @@ class FolderDataset(UserDataset):
         out["annotation_format"] = "coco-keypoints" if self.annotation_file.suffix.lower() == ".json" else "csv"
         out["unlisted_images"] = int(self.unlisted_images)
         return out
+
+
+def _is_image_id(value: Any) -> bool:
+    """COCO image ids: integers (not bool) or strings; anything else cannot be matched reliably."""
+    return isinstance(value, str) or (isinstance(value, int) and not isinstance(value, bool))
 
 
 def _short(value: Any, limit: int = 60) -> str:

@@ -13,10 +13,17 @@ the same directory whose ``"video"`` is this file's name.
 
 Frames are decoded in order (``grab()`` over the frames not wanted, never seeking, so the
 bytes are the same on every read), converted to grey with ``cv2.cvtColor``, and only one
-chunk is held at a time. Splits are contiguous in frame order (tracking needs
-neighbours): with ``split_fractions`` train,tune,test (default 0,1,3) the first part of
-the annotated frames is train, the next tune (by default the first 25 %), the rest test.
-Validation: the frame count (``CAP_PROP_FRAME_COUNT``; counted by decoding when the
+chunk is held at a time. 16-bit grey video (e.g. FFV1 ``gray16le`` from a 12-bit camera)
+is read unconverted through FFmpeg (``CAP_PROP_CONVERT_RGB`` off) when the first frame
+shows it is one, and scaled by the bit-depth rule of :mod:`markerbench.datasets.user`
+(``-D bit_depth=12``); any other video is decoded to 8 bits by OpenCV as usual. Unlike
+folders, frames are not checked one by one for values above the bit depth.
+
+Splits are contiguous in frame order (tracking needs neighbours): with
+``split_fractions`` train,tune,test (default 0,1,3) the first part of the annotated
+frames is train, the next tune (by default the first 25 %), the rest test.
+Validation: a row repeating another exactly (same frame, x, y and id) skips its frame
+(strict: stops); the frame count (``CAP_PROP_FRAME_COUNT``; counted by decoding when the
 container does not say), frame indices in range, points inside the frame, and the last
 annotated frame readable. ``fingerprint``: SHA-256 over the annotation file, the video's
 size and its first and last MiB.
@@ -34,21 +41,19 @@ import numpy as np
 from markerbench.dataset import Chunk
 from markerbench.errors import DatasetError
 from markerbench.options import Option
-from markerbench.datasets.user import (MAX_CHUNK_BYTES, METADATA_FILE, UserDataset, annotation_rows, common_options, load_metadata,
-                            sha256_file)
+from markerbench.datasets.user import (MAX_CHUNK_BYTES, METADATA_FILE, UserDataset, annotation_rows, cell_text,
+                                       common_options, grey_pixels, load_metadata, parse_integer, parse_number,
+                                       sha256_file)
 
 FINGERPRINT_BYTES = 2**20
 
 
-def to_grey(frame: np.ndarray) -> np.ndarray:
-    import cv2
-
-    if frame.ndim == 3:
-        code = {3: cv2.COLOR_BGR2GRAY, 4: cv2.COLOR_BGRA2GRAY}.get(frame.shape[2])
-        frame = frame[:, :, 0] if code is None else cv2.cvtColor(frame, code)
-    if frame.dtype != np.uint8:
-        raise DatasetError(f"video frames are {frame.dtype}; markerbench takes 8-bit frames")
-    return np.ascontiguousarray(frame)
+def grey_frame(frame: np.ndarray) -> np.ndarray:
+    """A decoded frame as 2-D grey in its own depth (uint8 or uint16); DatasetError why not."""
+    try:
+        return grey_pixels(frame)
+    except ValueError as exc:
+        raise DatasetError(f"video frames: {exc}") from None
 
 
 class VideoDataset(UserDataset):
@@ -65,10 +70,54 @@ class VideoDataset(UserDataset):
                               "(no markers)", type=str, choices=("skip", "negative")),
     }
 
+    #: Whether frames are read unconverted (16-bit grey video); set by _load.
+    _raw16 = False
+    #: Frames are not decoded one by one at load, so values above the bit depth are not counted.
+    checks_clipping: ClassVar[bool] = False
+
     def __repr__(self) -> str:
         return f"VideoDataset({str(self.path)!r}, {len(self._keys)} frames)"
 
     def _open(self) -> Any:
+        """A capture as this dataset reads frames (unconverted for 16-bit grey video)."""
+        if not self._raw16:
+            return self._open_default()
+        cap = self._open_raw()
+        if cap is None or not cap.isOpened():
+            if cap is not None:
+                cap.release()
+            raise DatasetError(f"dataset {self.name}: OpenCV's FFmpeg backend cannot open {self.path} any more "
+                               "(it read it as 16-bit grey when the dataset was built)")
+        return cap
+
+    def _open_raw(self) -> Any:
+        """A capture through FFmpeg with OpenCV's conversion to 8-bit BGR turned off, or None."""
+        import cv2
+
+        logging = getattr(getattr(cv2, "utils", None), "logging", None)
+        level = logging.getLogLevel() if logging is not None else None
+        try:
+            if logging is not None:  # OpenCV warns on every such open that the format is "at your own risk"
+                logging.setLogLevel(logging.LOG_LEVEL_ERROR)
+            return cv2.VideoCapture(str(self.path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_CONVERT_RGB, 0])
+        except cv2.error:
+            return None
+        finally:
+            if logging is not None and level is not None:
+                logging.setLogLevel(level)
+
+    def _is_16bit_grey(self, shape: tuple[int, int]) -> bool:
+        """Whether FFmpeg decodes this video to 16-bit grey frames of ``shape`` when left unconverted."""
+        cap = self._open_raw()
+        if cap is None:
+            return False
+        try:
+            ok, frame = cap.read() if cap.isOpened() else (False, None)
+        finally:
+            cap.release()
+        return bool(ok) and frame is not None and frame.dtype == np.uint16 and frame.shape == shape
+
+    def _open_default(self) -> Any:
         import cv2
 
         cap = cv2.VideoCapture(str(self.path))
@@ -90,13 +139,13 @@ class VideoDataset(UserDataset):
         self.metadata = self._find_metadata(video)
         ann = self._annotation_file(video)
         self.annotation_file = ann
-        cap = self._open()
+        cap = self._open_default()
         try:
             ok, first = cap.read()
             if not ok or first is None:
                 raise DatasetError(f"dataset {self.name}: {video}: OpenCV opened the video but cannot decode its "
                                    "first frame")
-            grey = to_grey(first)
+            grey = grey_frame(first)
             h, w = grey.shape
             count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
             self.fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
@@ -108,6 +157,9 @@ class VideoDataset(UserDataset):
             cap.release()
         self.frame_count, self.frame_size = count, (w, h)
         self.image_shape = (h, w)
+        # OpenCV's default decoding makes 8-bit BGR of everything; only a look at the
+        # unconverted first frame tells a 16-bit grey stream.
+        self._raw16 = grey.dtype == np.uint8 and self._is_16bit_grey((h, w))
         rows, has_ids = self._parse_csv(ann, count, (w, h))
         frames = sorted(rows)
         if self.config["unannotated"] == "negative":
@@ -123,6 +175,7 @@ class VideoDataset(UserDataset):
             self._meta.append({"frame": int(f), "time_s": f / self.fps if self.fps > 0 else math.nan})
         self._ids = ids if has_ids else None
         self.frames = [int(k) for k in self._keys]
+        self._depth_counts[16 if self._raw16 or grey.dtype == np.uint16 else 8] = len(self.frames)
         digest = hashlib.sha256(ann.read_bytes())
         digest.update(sha256_file(video, FINGERPRINT_BYTES).encode())
         self.fingerprint = digest.hexdigest()
@@ -162,7 +215,8 @@ class VideoDataset(UserDataset):
         """{frame: (points, ids)} of the good frames; bad frames are dropped and counted."""
         w, h = size
         shift = self.origin_shift
-        rows: dict[int, tuple[list[tuple[float, float]], list[int | None], list[str]]] = {}
+        # frame -> (points, ids, where of each point, {(x, y, id) or ("negative",): where first given})
+        rows: dict[int, tuple[list[tuple[float, float]], list[int | None], list[str], dict]] = {}
         bad: set[int] = set()
         for line, row, pos in annotation_rows(path, "frame", "frame = 0-based index"):
             if not any(c.strip() for c in row):
@@ -176,16 +230,16 @@ class VideoDataset(UserDataset):
                     bad.add(key)
                 else:
                     self.skipped_samples += 1
-        has_ids = any(i is not None for _, ids, _ in rows.values() for i in ids)
+        has_ids = any(i is not None for _, ids, _, _ in rows.values() for i in ids)
         if has_ids:
-            for frame, (_, ids, wheres) in rows.items():
+            for frame, (_, ids, wheres, _) in rows.items():
                 for ident, where in zip(ids, wheres):
                     if ident is None and frame not in bad:
                         self._collector.add(f"{where}: marker without an id, though other markers have ids (give "
                                             "every marker an id, or none); frame skipped")
                         bad.add(frame)
         self.skipped_samples += len(bad)
-        out = {f: (pts, ids) for f, (pts, ids, _) in rows.items() if f not in bad}
+        out = {f: (pts, ids) for f, (pts, ids, _, _) in rows.items() if f not in bad}
         self._bad_frames = bad
         return out, has_ids  # type: ignore[return-value]
 
@@ -195,45 +249,51 @@ class VideoDataset(UserDataset):
         cells = [c.strip() for c in row]
         if len(cells) != len(pos):
             return (f"{where}: expected {len(pos)} columns ({','.join(sorted(pos, key=pos.get))}), got "
-                    f"{len(cells)}: {','.join(row)!r}; frame skipped")
-        text = cells[pos["frame"]]
-        try:
-            frame = int(text)
-        except ValueError:
-            return f"{where}: frame={text!r} is not an integer frame index"
+                    f"{len(cells)}: {cell_text(','.join(row), 80)}; frame skipped")
+        frame = parse_integer("frame", cells[pos["frame"]])
+        if isinstance(frame, str):
+            return f"{where}: {frame} (the frame column holds 0-based frame indices)"
         if frame < 0 or frame >= count:
             return (f"{where}: frame {frame} is out of range: the video has {count} frames (0..{count - 1}); "
                     "frame skipped")
         x, y = cells[pos["x"]], cells[pos["y"]]
         ident = cells[pos["id"]] if "id" in pos else ""
-        entry = rows.setdefault(frame, ([], [], []))
+        entry = rows.setdefault(frame, ([], [], [], {}))
+        seen: dict[tuple[Any, ...], str] = entry[3]
         if x == "" and y == "":
             if ident:
-                return f"{where}: id {ident!r} given without x,y; frame skipped"
+                return f"{where}: id {cell_text(ident)} given without x,y; frame skipped"
+            if ("negative",) in seen:
+                return (f"{where}: repeats the row listing frame {frame} without markers of {seen[('negative',)]} "
+                        "(duplicate row); frame skipped")
+            seen[("negative",)] = where
             return frame
         if x == "" or y == "":
             return f"{where}: {'x' if x == '' else 'y'} is empty but the other is not; frame skipped"
         values = []
         for label, t in (("x", x), ("y", y)):
-            try:
-                v = float(t)
-            except ValueError:
-                return f"{where}: {label}={t!r} is not a number; frame skipped"
-            if not math.isfinite(v):
-                return f"{where}: {label}={t!r} is not a finite number; frame skipped"
+            v = parse_number(label, t)
+            if isinstance(v, str):
+                return f"{where}: {v}; frame skipped"
             values.append(v)
         ident_value = None
         if ident:
-            try:
-                ident_value = int(ident)
-            except ValueError:
-                return f"{where}: id={ident!r} is not an integer; frame skipped"
+            parsed = parse_integer("id", ident)
+            if isinstance(parsed, str):
+                return f"{where}: {parsed}; frame skipped"
+            ident_value = parsed
         w, h = size
         sx, sy = values[0] + shift, values[1] + shift
         if not (-0.5 <= sx <= w - 0.5 and -0.5 <= sy <= h - 0.5):
             return (f"{where}: point ({values[0]:g}, {values[1]:g}) is outside the {w}x{h} frame (with "
                     f"origin={self.origin} x must be in [{-0.5 - shift:g}, {w - 0.5 - shift:g}] and y in "
                     f"[{-0.5 - shift:g}, {h - 0.5 - shift:g}]); frame skipped")
+        key = (values[0], values[1], ident_value)
+        if key in seen:
+            what = f"the marker at ({values[0]:g}, {values[1]:g})" + (f" with id {ident_value}"
+                                                                        if ident_value is not None else "")
+            return f"{where}: repeats {what} of {seen[key]} (duplicate row); frame skipped"
+        seen[key] = where
         entry[0].append((sx, sy))
         entry[1].append(ident_value)
         entry[2].append(where)
@@ -281,12 +341,12 @@ class VideoDataset(UserDataset):
                 f"{'frames' if self.config['unannotated'] == 'negative' else 'annotated frames'}"
                 + ("; tune_on_test: tune = test" if self.config["tune_on_test"] else ""))
 
-    def _read(self, members: Sequence[int]) -> list[np.ndarray]:
+    def _read(self, members: Sequence[int], input_bit_depth: int = 8) -> list[np.ndarray]:
         wanted = [self.frames[i] for i in members]
-        return list(self._decode(wanted))
+        return list(self._decode(wanted, input_bit_depth))
 
-    def _decode(self, wanted: list[int]) -> Iterator[np.ndarray]:
-        """The frames ``wanted`` (ascending), decoding in order from the start."""
+    def _decode(self, wanted: list[int], input_bit_depth: int = 8) -> Iterator[np.ndarray]:
+        """The frames ``wanted`` (ascending), decoding in order from the start, as :meth:`pixels` makes them."""
         cap = self._open()
         try:
             pos = 0
@@ -299,16 +359,17 @@ class VideoDataset(UserDataset):
                 pos += 1
                 if not ok or frame is None:
                     raise DatasetError(f"{self.path}: frame {f} could not be decoded")
-                yield to_grey(frame)
+                yield self.pixels(grey_frame(frame), input_bit_depth)
         finally:
             cap.release()
 
-    def _stream(self, members: list[int], first: int, last: int, size: int) -> Iterator[Chunk]:
+    def _stream(self, members: list[int], first: int, last: int, size: int,
+                input_bit_depth: int = 8) -> Iterator[Chunk]:
         """One capture for the whole stream: chunk after chunk without re-decoding from the start."""
-        pixels = max(1, self._pixels_per_sample())
-        size = max(1, min(size, MAX_CHUNK_BYTES // pixels))  # one byte per grey pixel
+        pixel_bytes = max(1, self._pixels_per_sample()) * (input_bit_depth // 8)
+        size = max(1, min(size, MAX_CHUNK_BYTES // pixel_bytes))
         wanted = members[first:last]
-        frames = self._decode([self.frames[i] for i in wanted])
+        frames = self._decode([self.frames[i] for i in wanted], input_bit_depth)
         try:
             for lo in range(first, last, size):
                 hi = min(lo + size, last)
@@ -333,8 +394,8 @@ class VideoDataset(UserDataset):
 
 
 def _frame_of(row: list[str], pos: dict[str, int]) -> int | None:
-    try:
-        return int(row[pos["frame"]].strip())
-    except (IndexError, ValueError):
+    if pos["frame"] >= len(row):
         return None
+    frame = parse_integer("frame", row[pos["frame"]].strip())
+    return frame if isinstance(frame, int) else None
 

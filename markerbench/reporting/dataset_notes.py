@@ -30,6 +30,8 @@ def dataset_notes(results: Mapping[str, Any]) -> list[str]:
         if isinstance(skipped, int) and skipped > 0:
             out.append(f"{name}: {skipped} sample{'s' if skipped != 1 else ''} skipped "
                        "(see results.json `datasets[].problems`)")
+        if d.get("pixel_scaling"):  # 10-, 12- or 16-bit images scaled to the 8 bits detectors take
+            out.append(f"{name}: {d['pixel_scaling']}")
         if d.get("tune_on_test"):
             out.append(f"{name}: tune_on_test: the decision threshold was tuned on the test images themselves "
                        "(too few images for a separate tune split), so precision, recall and F1 are optimistic")

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from markerbench.dataset import Chunk, Dataset
-from markerbench.detector import Detector
+from markerbench.detector import Detector, chunks_for
 from markerbench.running.predictions import FrameCacheWriter, FrameRecord, frame_cache_name
 from markerbench.running.variants import row_key
 from markerbench.scoring.score import score_frames
@@ -47,7 +47,7 @@ def stream_frames(det: Detector, dataset: Dataset, split: str, n: int, settings:
     writer = FrameCacheWriter(cache, n) if cache is not None else None
     frames: list[FrameRecord] = []
     try:
-        for chunk in dataset.iter_chunks(split, n, min(settings.chunk_size, FRAME_CHUNK)):
+        for chunk in chunks_for(det, dataset, split, n, min(settings.chunk_size, FRAME_CHUNK)):
             frames += chunk_frames(det, chunk)
             bar.update(len(chunk))
     finally:
@@ -62,7 +62,7 @@ def stream_frames(det: Detector, dataset: Dataset, split: str, n: int, settings:
 def frame_timing_pass(det: Detector, dataset: Dataset, settings: RunSettings) -> dict[str, Any]:
     """frames/s through detect() one at a time and through detect_batch(), after warm-up."""
     n = max(1, min(settings.timing_n, FRAME_TIMING_N))
-    chunk = next(dataset.iter_chunks(settings.split, n, n))
+    chunk = next(chunks_for(det, dataset, settings.split, n, n))
     images = list(chunk.images)
     bs = int(getattr(det, "batch_size", None) or FRAME_BATCH)
     single, batched = timed_calls(det, images, None, bs)

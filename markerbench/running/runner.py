@@ -17,7 +17,7 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 from markerbench.dataset import Chunk, Dataset
-from markerbench.detector import Detections, Detector, validate_detections
+from markerbench.detector import Detections, Detector, InvalidDetections, chunks_for, validate_detections
 from markerbench.errors import DetectorError
 from markerbench.scoring import table
 from markerbench.scoring.metrics import DEFAULT_RADIUS_PX, PatchPredictions
@@ -70,10 +70,13 @@ def oracle_hints(chunk: Chunk) -> np.ndarray:
 
 def call_detector(det: Detector, images: Any, hints: np.ndarray | None = None) -> list[Detections]:
     """Run a batch through ``det`` and check what comes back."""
-    if det.oracle:
-        out = det.detect_batch_with_hints(images, hints)  # type: ignore[attr-defined]
-    else:
-        out = det.detect_batch(images)
+    try:
+        if det.oracle:
+            out = det.detect_batch_with_hints(images, hints)  # type: ignore[attr-defined]
+        else:
+            out = det.detect_batch(images)
+    except InvalidDetections as exc:  # built inside the detector: say whose
+        raise DetectorError(f"{det.name} built invalid Detections: {exc}") from exc
     if not isinstance(out, (list, tuple)) or len(out) != len(images):
         got = len(out) if isinstance(out, (list, tuple)) else type(out).__name__
         raise DetectorError(f"{det.name}.detect_batch returned {got} results for {len(images)} images")
@@ -114,7 +117,7 @@ def stream_predictions(det: Detector, dataset: Dataset, split: str, n: int, sett
     bar = progress(n, f"{det.name} {split}")
 
     def in_process() -> Iterator[tuple[np.ndarray, PatchPredictions]]:
-        for chunk in dataset.iter_chunks(split, n, settings.chunk_size):
+        for chunk in chunks_for(det, dataset, split, n, settings.chunk_size):
             yield chunk.index, patch_predictions(det, chunk)
 
     try:

@@ -341,10 +341,10 @@ def render_markdown(doc: Mapping[str, Any], plots: Sequence[tuple[str, str, str]
     lines += [f"- **Created**: {doc['created']}", f"- **Detectors**: {', '.join(cfg['detectors'])}",
               f"- **Samples per point**: {cfg['n']} test + {cfg['tune_n']} tune (half positives), seed {cfg['seed']}, "
               f"same samples at every point (only the nuisance moves)",
-              f"- **Varied**: " + "; ".join(f"{k} = {', '.join(f'{v:g}' for v in vals)}"
+              "- **Varied**: " + "; ".join(f"{k} = {', '.join(f'{v:g}' for v in vals)}"
                                            for k, vals in cfg["vary"].items())
               + (" (full grid)" if cfg.get("grid") else " (one at a time, others nominal)"),
-              f"- **Nominal**: " + ", ".join(f"{k}={v:g}" for k, v in doc["nominal"].items()),
+              "- **Nominal**: " + ", ".join(f"{k}={v:g}" for k, v in doc["nominal"].items()),
               f"- **Thresholds**: {doc['protocol']['threshold_rule']}",
               f"- **Where measured**: {doc['protocol']['where_measured']}", "", "## Headline", ""]
     lines += [f"- {h['text']}" for h in doc["headline"] if h["text"]] + [""]

@@ -22,10 +22,9 @@ import numpy as np
 from markerbench import __version__, environment
 from markerbench.errors import UsageError
 from markerbench.scoring.frame_metrics import FrameMatches, choose_frame_threshold, match_frame
-from markerbench.io import atomic_write_text
 from markerbench.plugins import Registry, get_registry
 from markerbench.workflows.tracking.metrics import TrackingScorer
-from markerbench.workflows.tracking.tracker import FrameOutput, Scene, Tracker, TrackerConfig, scene_from_dataset
+from markerbench.workflows.tracking.tracker import Scene, Tracker, TrackerConfig, scene_from_dataset
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".m4v", ".mpg", ".mpeg", ".webm")
 
