@@ -30,8 +30,5 @@ def get_dataset(name: str, seed: int | None = None, **options):  # noqa: ANN201
     return get_registry().build_dataset(name, seed=seed, **options)
 
 
-def run(*args, **kwargs):  # noqa: ANN201
-    """Run detectors on a dataset; see :func:`markerbench.api.run`."""
-    from markerbench.api import run as _run
-
-    return _run(*args, **kwargs)
+from markerbench.api import run  # noqa: E402 - after the names api itself imports from here
+from markerbench import reporting as _reporting  # noqa: E402,F401 - registers the report presenter

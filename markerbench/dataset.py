@@ -135,6 +135,15 @@ class Dataset:
         sets the same option. Synthetic datasets need none."""
         return {}
 
+    def crlb_per_sample(self, chunk: Chunk) -> np.ndarray | None:
+        """(B, 2) Cramér–Rao bounds (px) on each positive's x and y, NaN for negatives, for the scorer.
+
+        Only datasets whose renderer and noise model are known exactly can say this (the
+        synthetic patch sets: markerbench.scoring.crlb); None (the default) = not known.
+        Never shown to a detector.
+        """
+        return None
+
     def describe(self) -> dict[str, Any]:
         """What a report records about this dataset."""
         return {"name": self.name, "version": self.version, "seed": self.seed, "mode": self.mode,

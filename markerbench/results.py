@@ -5,18 +5,21 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from markerbench.errors import UsageError
 from markerbench.scoring import table
-from markerbench.io import atomic_write_json, atomic_write_bytes
+from markerbench.io import atomic_write_bytes, atomic_write_json, atomic_write_text
 
 #: The results.json columns fixed by the design contract, metrics in the metric table's order.
 DESIGN_COLUMNS = ("detector", "dataset", "split", *table.names(design=True), "threshold", "fps_single",
                   "fps_batch", "status", "error")
 ERRORS_FILE = "errors.npz"
+#: What presents a stored run folder (``fn(out_dir)``): the reporting package registers its report
+#: writer here when it is imported, so storing never depends on presenting.
+PRESENTERS: list[Callable[[Path], Any]] = []
 
 
 def _clean(value: Any) -> Any:
@@ -55,16 +58,21 @@ class Results:
         first = [c for c in DESIGN_COLUMNS if c in df.columns]
         return df[first + [c for c in df.columns if c not in first]]
 
-    def write(self, out: str | Path) -> Path:
-        """Write results.json, results.csv, report.md, report.html and plots/ into ``out``."""
-        from markerbench.reporting import write_reports
-
+    def save(self, out: str | Path) -> Path:
+        """Store the run: results.json, results.csv and errors.npz into ``out`` (nothing presented)."""
         out = Path(out)
         ensure_writable(out)
-        write_reports(out, self.doc, self.errors)
+        atomic_write_json(out / "results.json", self.doc)
+        write_results_csv(out / "results.csv", self.doc)
         buf = _npz_bytes({k: np.asarray(v, dtype=np.float64) for k, v in self.errors.items()})
         atomic_write_bytes(out / ERRORS_FILE, buf)
-        atomic_write_json(out / "results.json", self.doc)
+        return out
+
+    def write(self, out: str | Path) -> Path:
+        """Store the run (:meth:`save`), then present it: report.md, report.html and plots/ from the folder."""
+        out = self.save(out)
+        for present in PRESENTERS:
+            present(out)
         return out
 
     @classmethod
@@ -101,3 +109,36 @@ def ensure_writable(out: Path) -> None:
         probe.unlink()
     except OSError as exc:
         raise UsageError(f"output folder {out} is not writable: {exc.strerror or exc}") from None
+
+
+def results_frame(results: Mapping[str, Any]):  # -> pandas.DataFrame
+    """One row per result with every results.json row key as a column.
+
+    DESIGN columns come first, in DESIGN order, then the other keys in order of first
+    appearance. Dicts and lists (``options``) become compact JSON strings.
+    """
+    import pandas as pd
+
+    rows = [dict(r) for r in (results.get("results") or []) if isinstance(r, Mapping)]
+    columns = list(DESIGN_COLUMNS)
+    for row in rows:
+        for key in row:
+            if key not in columns:
+                columns.append(key)
+    flat = [{k: (_compact_json(v) if isinstance(v, (dict, list, tuple)) else v) for k, v in row.items()}
+            for row in rows]
+    frame = pd.DataFrame(flat, columns=columns)
+    for col in columns:  # keep counts integral where some rows are null
+        raw = [row[col] for row in rows if row.get(col) is not None]
+        if raw and all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in raw):
+            frame[col] = pd.array([row.get(col) for row in rows], dtype="Int64")
+    return frame
+
+
+def write_results_csv(path: str | Path, results: Mapping[str, Any]) -> Path:
+    """results.csv: :func:`results_frame` of ``results``, written atomically."""
+    return atomic_write_text(path, results_frame(results).to_csv(index=False, lineterminator="\n"))
+
+
+def _compact_json(value: Any) -> str:
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), default=str, ensure_ascii=False)

@@ -1,4 +1,4 @@
-"""report.html: the same content as report.md, self-contained (inline CSS, plots as data URIs)."""
+"""report.html: the report's sections (sections.py) drawn as one self-contained page (inline CSS, plots as data URIs)."""
 
 from __future__ import annotations
 
@@ -7,13 +7,11 @@ import html
 import re
 from typing import Any, Mapping, Sequence
 
-from markerbench.reporting import fairness, fmt, summary
-from markerbench.reporting.dataset_notes import dataset_notes
+from markerbench.reporting import fmt, summary
 from markerbench.reporting.markdown import FAILURE_LIMIT
-from markerbench.reporting.paper import NOTES as PAPER_NOTES
 from markerbench.reporting.plots import Plot
-from markerbench.reporting.tables import (Table, coverage_table, detectors_table, extended_table, failures,
-                                          frame_table, has_coverage, is_frame_run, metric_definitions, table_i)
+from markerbench.reporting.sections import Block, Bullets, Fenced, Figure, Items, Para, PluginTable, sections
+from markerbench.reporting.tables import Table
 
 CSS = """
 body { font-family: -apple-system, "Segoe UI", Helvetica, Arial, sans-serif; margin: 2em auto;
@@ -82,61 +80,33 @@ def _figure(p: Plot) -> str:
 
 
 def render(results: Mapping[str, Any], plots: Sequence[Plot], analysis: Sequence[Plot] = ()) -> str:
+    """report.html: the title, then every section of ``sections.sections`` drawn as HTML."""
     title = summary.title(results)
-    parts = [f"<h1>{esc(title)}</h1>", "<h2>Run</h2>", _items(summary.run_items(results))]
-    notes = dataset_notes(results)  # skipped samples, reference method, tune-on-test (user data)
-    if notes:
-        parts += ["<h3>Dataset notes</h3>", '<ul class="notes">' + "".join(f"<li>{prose(n)}</li>" for n in notes)
-                  + "</ul>"]
-
-    if is_frame_run(results):
-        parts += ["<h2>Frame-mode results</h2>", table(frame_table(results))]
-    else:
-        parts += ["<h2>Table I layout</h2>",
-                  "<p>Per-axis RMSE as in the paper's Table I, with the paper's values beside ours "
-                  "where a detector reproduces a paper row.</p>", table(table_i(results))]
-        parts += ["<h3>Paper comparison notes</h3>",
-                  '<ul class="notes">' + "".join(f"<li>{prose(n)}</li>" for n in PAPER_NOTES) + "</ul>"]
-
-    parts += ["<h2>All metrics</h2>",
-              "<p>RMSE here is Euclidean (rmse_px = √2 × per-axis); FPS are the median of repeats "
-              "with their interquartile range.</p>", table(extended_table(results))]
-    fails = failures(results)
-    if fails:
-        parts.append("<h3>Failures</h3>")
-        for label, message in fails:
-            if len(message) > FAILURE_LIMIT:
-                message = message[:FAILURE_LIMIT] + "\n… (truncated)"
-            parts.append(f"<p><strong>{esc(label)}</strong></p><pre>{esc(message.rstrip())}</pre>")
-
-    if has_coverage(results):
-        parts += ["<h2>Coverage and the physical limit</h2>", f"<p>{prose(summary.coverage_text(results))}</p>",
-                  table(coverage_table(results))]
-    if fairness.tuned_pairs(results):
-        parts += ["<h2>Default vs tuned</h2>", table(fairness.tuned_table(results))]
-    if fairness.has_intervals(results):
-        parts += ["<h2>Confidence intervals</h2>", table(fairness.ci_table(results))]
-    if results.get("comparisons"):
-        parts += ["<h2>Pairwise comparisons</h2>", table(fairness.comparisons_table(results))]
-    parts += ["<h2>Detectors</h2>", table(detectors_table(results))]
-    parts += ["<h2>Plots</h2>"] + [_figure(p) for p in plots]
-    if analysis:
-        parts += ["<h2>Error analysis</h2>"] + [_figure(p) for p in analysis]
-
-    parts.append("<h2>Protocol notes</h2>")
-    parts.append(_items(summary.protocol_items(results)) if results.get("protocol") else "<p>No protocol recorded.</p>")
-    diffs = fairness.paper_differences(results)
-    if diffs:
-        parts += ["<h3>Differences from the paper's protocol</h3>",
-                  '<ul class="notes">' + "".join(f"<li>{prose(d)}</li>" for d in diffs) + "</ul>"]
-    parts += ["<h2>Metric definitions</h2>", table(metric_definitions())]
-    parts += ["<h2>Environment</h2>", _items(summary.environment_items(results))]
-    plugins = summary.plugin_items(results)
-    if plugins:
-        parts.append("<table><thead><tr><th>Plugin</th><th>Version</th></tr></thead><tbody>"
-                     + "".join(f"<tr><td>{esc(n)}</td><td>{esc(v)}</td></tr>" for n, v in plugins)
-                     + "</tbody></table>")
+    parts = [f"<h1>{esc(title)}</h1>"]
+    for sec in sections(results, plots, analysis):
+        parts.append(f"<h{sec.level}>{esc(sec.title)}</h{sec.level}>")
+        parts += [_block(b) for b in sec.blocks]
     body = "\n".join(parts)
     return (f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
             f'<meta name="viewport" content="width=device-width, initial-scale=1">\n'
             f"<title>{esc(title)}</title>\n<style>{CSS}</style>\n</head>\n<body>\n{body}\n</body>\n</html>\n")
+
+
+def _block(b: Block) -> str:
+    if isinstance(b, Table):
+        return table(b)
+    if isinstance(b, Para):
+        return f"<p>{prose(b.text)}</p>"
+    if isinstance(b, Bullets):
+        return '<ul class="notes">' + "".join(f"<li>{prose(n)}</li>" for n in b.items) + "</ul>"
+    if isinstance(b, Items):
+        return _items(b.items)
+    if isinstance(b, Fenced):
+        text = b.text if len(b.text) <= FAILURE_LIMIT else b.text[:FAILURE_LIMIT] + "\n… (truncated)"
+        return f"<p><strong>{esc(b.label)}</strong></p><pre>{esc(text.rstrip())}</pre>"
+    if isinstance(b, Figure):
+        return _figure(b.plot)
+    if isinstance(b, PluginTable):
+        return ("<table><thead><tr><th>Plugin</th><th>Version</th></tr></thead><tbody>"
+                + "".join(f"<tr><td>{esc(n)}</td><td>{esc(v)}</td></tr>" for n, v in b.plugins) + "</tbody></table>")
+    raise TypeError(f"unknown report block {type(b).__name__}")

@@ -1,16 +1,14 @@
-"""report.md: the run summary, the Table I layout, the extended table, plots and protocol."""
+"""report.md: the report's sections (sections.py) drawn as Markdown."""
 
 from __future__ import annotations
 
 import re
 from typing import Any, Mapping, Sequence
 
-from markerbench.reporting import fairness, fmt, summary
-from markerbench.reporting.dataset_notes import dataset_notes
-from markerbench.reporting.paper import NOTES as PAPER_NOTES
+from markerbench.reporting import fmt, summary
 from markerbench.reporting.plots import Plot
-from markerbench.reporting.tables import (Table, coverage_table, detectors_table, extended_table, failures,
-                                          frame_table, has_coverage, is_frame_run, metric_definitions, table_i)
+from markerbench.reporting.sections import Block, Bullets, Fenced, Figure, Items, Para, PluginTable, sections
+from markerbench.reporting.tables import Table
 
 _SPECIAL = re.compile(r"([\\`*_\[\]<>|])")
 FAILURE_LIMIT = 2000
@@ -70,69 +68,29 @@ def _fenced(text: str) -> str:
 
 
 def render(results: Mapping[str, Any], plots: Sequence[Plot], analysis: Sequence[Plot] = ()) -> str:
-    parts = [f"# {escape(summary.title(results))}\n", "## Run\n", _items(summary.run_items(results))]
-    notes = dataset_notes(results)  # skipped samples, reference method, tune-on-test (user data)
-    if notes:
-        parts += ["### Dataset notes\n", "\n".join(f"- {escape_prose(n)}" for n in notes) + "\n"]
-
-    if is_frame_run(results):
-        parts += ["## Frame-mode results\n", table(frame_table(results))]
-    else:
-        parts += ["## Table I layout\n",
-                  "Per-axis RMSE as in the paper's Table I, with the paper's values beside ours "
-                  "where a detector reproduces a paper row.\n", table(table_i(results))]
-        parts += ["### Paper comparison notes\n", "\n".join(f"- {escape_prose(n)}" for n in PAPER_NOTES) + "\n"]
-
-    parts += ["## All metrics\n",
-              "RMSE here is Euclidean (rmse_px = √2 × per-axis); FPS are the median of repeats "
-              "with their interquartile range.\n", table(extended_table(results))]
-
-    fails = failures(results)
-    if fails:
-        parts.append("### Failures\n")
-        for label, message in fails:
-            parts += [f"**{escape(label)}**\n", _fenced(message)]
-
-    if has_coverage(results):
-        parts += ["## Coverage and the physical limit\n", escape_prose(summary.coverage_text(results)) + "\n",
-                  table(coverage_table(results))]
-    parts += _fairness_sections(results)
-    parts += ["## Detectors\n", table(detectors_table(results))]
-
-    parts.append("## Plots\n")
-    for p in plots:
-        parts.append(f"### {escape(p.title)}\n")
-        parts.append(f"![{escape(p.title)}]({p.filename})\n")
-        parts.append(escape(p.caption) + "\n")
-        parts += [escape(n) + "\n" for n in p.notes]
-
-    if analysis:
-        parts.append("## Error analysis\n")
-        for p in analysis:
-            parts += [f"### {escape(p.title)}\n", f"![{escape(p.title)}]({p.filename})\n", escape(p.caption) + "\n"]
-
-    parts += ["## Protocol notes\n", _items(summary.protocol_items(results)) if results.get("protocol")
-              else "No protocol recorded.\n"]
-    diffs = fairness.paper_differences(results)
-    if diffs:
-        parts += ["### Differences from the paper's protocol\n", "\n".join(f"- {escape_prose(d)}" for d in diffs) + "\n"]
-
-    parts += ["## Metric definitions\n", table(metric_definitions())]
-    parts += ["## Environment\n", _items(summary.environment_items(results))]
-    plugins = summary.plugin_items(results)
-    if plugins:
-        parts += ["| Plugin | Version |\n|---|---|\n"
-                  + "".join(f"| {escape(n)} | {escape(v)} |\n" for n, v in plugins)]
+    """report.md: the title, then every section of ``sections.sections`` drawn as Markdown."""
+    parts = [f"# {escape(summary.title(results))}\n"]
+    for sec in sections(results, plots, analysis):
+        parts.append(f"{'#' * sec.level} {escape(sec.title)}\n")
+        parts += [_block(b) for b in sec.blocks]
     return "\n".join(parts)
 
 
-def _fairness_sections(results: Mapping[str, Any]) -> list[str]:
-    """Default vs tuned, intervals and pairwise comparisons (when the run has them)."""
-    parts: list[str] = []
-    if fairness.tuned_pairs(results):
-        parts += ["## Default vs tuned\n", table(fairness.tuned_table(results))]
-    if fairness.has_intervals(results):
-        parts += ["## Confidence intervals\n", table(fairness.ci_table(results))]
-    if results.get("comparisons"):
-        parts += ["## Pairwise comparisons\n", table(fairness.comparisons_table(results))]
-    return parts
+def _block(b: Block) -> str:
+    if isinstance(b, Table):
+        return table(b)
+    if isinstance(b, Para):
+        return escape_prose(b.text) + "\n"
+    if isinstance(b, Bullets):
+        return "\n".join(f"- {escape_prose(n)}" for n in b.items) + "\n"
+    if isinstance(b, Items):
+        return _items(b.items)
+    if isinstance(b, Fenced):
+        return f"**{escape(b.label)}**\n\n" + _fenced(b.text)
+    if isinstance(b, Figure):
+        p = b.plot
+        return "\n".join([f"### {escape(p.title)}\n", f"![{escape(p.title)}]({p.filename})\n",
+                          escape(p.caption) + "\n", *(escape(n) + "\n" for n in p.notes)])
+    if isinstance(b, PluginTable):
+        return "| Plugin | Version |\n|---|---|\n" + "".join(f"| {escape(n)} | {escape(v)} |\n" for n, v in b.plugins)
+    raise TypeError(f"unknown report block {type(b).__name__}")

@@ -7,22 +7,14 @@ and ``detectors_table`` give formatted tables that the Markdown and HTML rendere
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
-import numpy as np
 import pandas as pd
 
-from markerbench.io import atomic_write_text
 from markerbench.reporting import fmt
 from markerbench.reporting.paper import paper_row
 
-#: The results.json row keys fixed by DESIGN.md, in order; results.csv starts with them.
-DESIGN_COLUMNS: tuple[str, ...] = (
-    "detector", "dataset", "split", "n_samples", "n_positive", "rmse_px", "rmse_axis_px",
-    "median_err_px", "p95_err_px", "precision", "recall", "f1", "accuracy", "threshold",
-    "fps_single", "fps_batch", "status", "error",
-)
+from markerbench.results import DESIGN_COLUMNS, results_frame, write_results_csv  # noqa: F401 - re-exported
 
 ORACLE_MARK = "†oracle"
 POSITION_ONLY_MARK = "‡position-only"
@@ -72,35 +64,6 @@ class Table:
 
 def result_rows(results: Mapping[str, Any]) -> list[dict[str, Any]]:
     return [dict(r) for r in (results.get("results") or []) if isinstance(r, Mapping)]
-
-
-def results_frame(results: Mapping[str, Any]) -> pd.DataFrame:
-    """One row per result with every results.json row key as a column.
-
-    DESIGN columns come first, in DESIGN order, then the other keys in order of first
-    appearance. Dicts and lists (``options``) become compact JSON strings.
-    """
-    rows = result_rows(results)
-    columns = list(DESIGN_COLUMNS)
-    for row in rows:
-        for key in row:
-            if key not in columns:
-                columns.append(key)
-    flat = [
-        {k: (fmt.compact_json(v) if isinstance(v, (dict, list, tuple)) else v) for k, v in row.items()}
-        for row in rows
-    ]
-    frame = pd.DataFrame(flat, columns=columns)
-    for col in columns:  # keep counts integral where some rows are null
-        raw = [row[col] for row in rows if row.get(col) is not None]
-        if raw and all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in raw):
-            frame[col] = pd.array([row.get(col) for row in rows], dtype="Int64")
-    return frame
-
-
-def write_results_csv(path: str | Path, results: Mapping[str, Any]) -> Path:
-    csv = results_frame(results).to_csv(index=False, lineterminator="\n")
-    return atomic_write_text(path, csv)
 
 
 # ----------------------------------------------------------------------------- helpers

@@ -26,6 +26,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from markerbench.running.predictions import cache_name
+from markerbench.scoring.crlb import LOCAL_LIMIT_PX
 from markerbench.running.variants import display_name, row_key
 
 #: A row whose recall is below this share of the best recall is not a candidate for "best" on errors.
@@ -155,8 +156,14 @@ def _bounds(dataset: Any, name: str, split: str, rec: np.ndarray) -> np.ndarray 
     return out
 
 
+def _local(b: np.ndarray) -> np.ndarray:
+    """(N,) bool: bounds that are finite and local (a bound of several pixels means the sample's
+    centre is not locally identifiable there, e.g. a marker of almost no contrast; see crlb.py)."""
+    return np.all(np.isfinite(b), axis=1) & np.all(b <= LOCAL_LIMIT_PX, axis=1)
+
+
 def _rms_axis(b: np.ndarray) -> float | None:
-    v = b[np.all(np.isfinite(b), axis=1)]
+    v = b[_local(b)]
     return float(math.sqrt(np.mean(v * v))) if len(v) else None
 
 
@@ -164,12 +171,14 @@ def _add_efficiency(members: list[tuple[dict, np.ndarray, np.ndarray]], bound: n
                     entry: dict[str, Any]) -> None:
     positives = np.asarray(members[0][1]["has_gt"], dtype=bool)
     entry["crlb_axis_px"] = _rms_axis(bound[positives])
-    entry["crlb_n"] = int(np.all(np.isfinite(bound[positives]), axis=1).sum())
+    entry["crlb_n"] = int(_local(bound[positives]).sum())
+    entry["crlb_nonlocal"] = int((np.all(np.isfinite(bound[positives]), axis=1) & ~_local(bound[positives])).sum())
     entry["crlb_how"] = (f"per-sample Cramér–Rao bound on one coordinate, nuisance parameters unknown, RMS over "
-                         f"the first {entry['crlb_n']:,} test positives; efficiency = bound / rmse_axis over the "
-                         "positives of those samples the row matched")
+                         f"the first {entry['crlb_n']:,} test positives whose bound is below {LOCAL_LIMIT_PX} px "
+                         f"({entry['crlb_nonlocal']} left out); efficiency = bound / rmse_axis over the positives "
+                         "of those samples the row matched")
     for r, rec, hit in members:
-        ok = hit & np.all(np.isfinite(bound), axis=1)
+        ok = hit & _local(bound)
         r["crlb_axis_px"] = _rms_axis(bound[ok])
         rmse = _axis_rmse(rec, ok)
         r["efficiency"] = (r["crlb_axis_px"] / rmse) if rmse and r["crlb_axis_px"] is not None else None

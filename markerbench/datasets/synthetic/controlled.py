@@ -148,6 +148,33 @@ class SyntheticControlled(_SyntheticPatches):
         return Chunk(index=np.arange(start, start + count, dtype=np.int64), images=images.astype(np.uint8),
                      points=points, ids=None, meta=meta)
 
+    def crlb_per_sample(self, chunk: Chunk) -> np.ndarray:
+        """(B, 2) Cramér–Rao bounds on (x, y) in px, NaN for negatives.
+
+        Model: the marker as rendered here (its affine shape, grey levels: all unknown,
+        as the general nine-parameter marker, not the narrower radius/tilt/angle family);
+        with ``blur`` > 0 the Gaussian blur, its sigma a tenth unknown; Gaussian noise of
+        sd ``noise``; clipping and rounding (see ``markerbench.scoring.crlb``). At blur 0
+        no sigma is added: the image does not depend on it to first order there.
+        """
+        from markerbench.scoring import crlb  # here: loading a dataset needs no scorer
+
+        pos = chunk.has_marker
+        m = {k: np.asarray(v, dtype=np.float64)[pos] for k, v in chunk.meta.items()}
+        phi = np.deg2rad(m["tilt_axis_deg"])
+        params = MarkerParams(x=m["x"], y=m["y"], sx=m["radius"],
+                              sy=m["radius"] * np.cos(np.deg2rad(m["perspective_deg"])),
+                              r1=np.deg2rad(m["angle_deg"]) - phi, r2=phi, dark=m["dark"], bright=m["bright"],
+                              background=m["background"])
+        theta = crlb.marker_theta(params)
+        sigma = float(self.config["blur"])
+        radius = None
+        if sigma > 0:
+            radius = max(1, int(np.ceil(3 * sigma)))  # the taps of ``gaussian_blur``
+            theta = np.column_stack([theta, np.full(len(theta), sigma)])
+        bounds = crlb.marker_bound(theta, float(self.config["noise"]) ** 2, self.shape, blur_radius=radius)
+        return crlb.scatter_positives(len(chunk), pos, bounds)
+
     def manifest(self) -> dict[str, Any]:
         out = super().manifest()
         out["noise"] = {"blur": "Gaussian, sigma = option blur px, reflecting borders, every sample",

@@ -59,6 +59,15 @@ class _SyntheticPatches(Dataset):
         """The light overlay of the positives, or None."""
         return None
 
+    def crlb_per_sample(self, chunk: Chunk) -> np.ndarray | None:
+        """Per-sample Cramér–Rao bound on the marker centre for the scorer, or None.
+
+        Returns (B, 2) standard-deviation bounds in px on x and y, every nuisance unknown
+        and NaN for negatives (``markerbench.scoring.crlb``), rebuilt from what the dataset
+        recorded in ``chunk.meta``; None where the image model is not known exactly.
+        """
+        return None
+
     def iter_chunks(self, split: str, n: int, chunk_size: int | None = None, start: int = 0) -> Iterator[Chunk]:
         """Stream samples start..start+n-1 of ``split`` in chunks of ``chunk_size`` (default 1000).
 
@@ -184,6 +193,20 @@ class SyntheticEasy(_SyntheticPatches):
     def sample_markers(rng: np.random.Generator, n: int) -> tuple[MarkerParams, dict[str, np.ndarray]]:
         return dist.sample_easy(rng, n)
 
+    def crlb_per_sample(self, chunk: Chunk) -> np.ndarray:
+        """(B, 2) Cramér–Rao bounds on (x, y) in px, NaN for negatives.
+
+        Model: the box-filter render of the nine recorded marker parameters (all unknown),
+        pixel noise U(-a, a) with the recorded amplitude a (``meta["noise"]``, variance
+        a^2/3), then clipping and rounding (see ``markerbench.scoring.crlb``).
+        """
+        from markerbench.scoring import crlb  # here: loading a dataset needs no scorer
+
+        pos = chunk.has_marker
+        theta = crlb.marker_theta(crlb.marker_params_from_meta(chunk.meta, pos))
+        bounds = crlb.marker_bound(theta, chunk.meta["noise"][pos] ** 2 / 3, self.shape)
+        return crlb.scatter_positives(len(chunk), pos, bounds)
+
 
 class SyntheticMedium(_SyntheticPatches):
     """The authors' medium generator: tinted colours, wider scales, a light gradient."""
@@ -198,6 +221,21 @@ class SyntheticMedium(_SyntheticPatches):
 
     def gradient(self, meta: dict[str, np.ndarray]) -> np.ndarray | None:
         return dist.gradient_overlay(meta["gradient"], meta["gradient_angle_deg"], self.shape)
+
+    def crlb_per_sample(self, chunk: Chunk) -> np.ndarray:
+        """(B, 2) Cramér–Rao bounds on (x, y) in px, NaN for negatives.
+
+        As synthetic-easy's, with the light overlay's opacity and angle (both continuous)
+        as two more unknown nuisances: eleven parameters in all.
+        """
+        from markerbench.scoring import crlb  # here: loading a dataset needs no scorer
+
+        pos = chunk.has_marker
+        m = chunk.meta
+        theta = np.column_stack([crlb.marker_theta(crlb.marker_params_from_meta(m, pos)), m["gradient"][pos],
+                                 np.deg2rad(m["gradient_angle_deg"][pos])])
+        bounds = crlb.marker_bound(theta, m["noise"][pos] ** 2 / 3, self.shape, gradient=True)
+        return crlb.scatter_positives(len(chunk), pos, bounds)
 
 
 def checksums(chunks: Iterator[Chunk], seed: int) -> dict[str, Any]:

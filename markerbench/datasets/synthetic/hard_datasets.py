@@ -108,6 +108,11 @@ class SyntheticHard(_SyntheticPatches):
         _negative_columns(meta, count, constant, photo)
         return _chunk(k, count, images, meta)
 
+    def crlb_per_sample(self, chunk: Chunk) -> None:
+        """None: the sample is the grey image after a noisy mosaic, rounding of the raw and a
+        demosaic, so its pixel errors are correlated and signal-dependent, and the scene
+        (label, glare, payload) has discrete parts; no exact Fisher model is kept."""
+
     def manifest(self) -> dict[str, Any]:
         out = super().manifest()
         out["rendering"] = ("marker: exact box filter (markerbench.datasets.synthetic.render) on a scene composited in "
@@ -191,6 +196,23 @@ class SyntheticBayer(_SyntheticPatches):
         meta["noise"] = amp
         _negative_columns(meta, count, constant, photo)
         return _chunk(k, count, raw.astype(np.uint8), meta)
+
+    def crlb_per_sample(self, chunk: Chunk) -> np.ndarray:
+        """(B, 2) Cramér–Rao bounds on (x, y) in px from the raw mosaic, NaN for negatives.
+
+        Model: the six geometry parameters and the nine recorded region colours (RGB of
+        dark, bright, background), all unknown, sampled through the filter array; noise
+        U(-a, a) on the raw with the recorded amplitude a, clipping and rounding.
+        """
+        from markerbench.scoring import crlb  # here: loading a dataset needs no scorer
+
+        pos = chunk.has_marker
+        m = chunk.meta
+        colours = np.column_stack([m[name][pos] for name in crlb.MOSAIC_COLOURS])
+        theta = np.column_stack([crlb.marker_theta(crlb.marker_params_from_meta(m, pos))[:, :6], colours])
+        render, steps = crlb.mosaic_model(self.shape)
+        bounds = crlb.model_bound(render, steps, theta, m["noise"][pos] ** 2 / 3)
+        return crlb.scatter_positives(len(chunk), pos, bounds)
 
     def manifest(self) -> dict[str, Any]:
         out = super().manifest()
