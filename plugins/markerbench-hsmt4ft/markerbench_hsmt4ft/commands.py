@@ -11,6 +11,7 @@ import sys
 from typing import Any
 
 from .catalog import SPECS
+from .training.curricula import NAMED, check_curriculum_text
 
 NEEDS_EXTRA = "install the training extra: pip install -e 'plugins/markerbench-hsmt4ft[train]'"
 EXIT_USAGE = 2
@@ -20,6 +21,14 @@ def _have_training_deps() -> bool:
     import importlib.util
 
     return all(importlib.util.find_spec(m) is not None for m in ("torch", "kornia", "onnx"))
+
+
+def _curriculum_arg(text: str) -> str:
+    """argparse type of ``--curriculum``: an unknown form is a usage error naming the accepted ones."""
+    try:
+        return check_curriculum_text(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def add_commands(subparsers: Any) -> None:
@@ -70,9 +79,12 @@ def add_commands(subparsers: Any) -> None:
     t.add_argument("--fresh", action="store_true", help="start over even if --work holds a checkpoint")
     t.add_argument("--init-from", default=None, metavar="MODEL_OR_CKPT",
                    help="transfer weights from a trained (position-only) net: a model name or a .pt file")
-    t.add_argument("--curriculum", default="auto",
-                   help="augmentation schedule: none, auto (none on synthetic-easy, else 5,10,15), or E1,E2,E3 = "
-                        "epochs at which blur, noise, bloom start")
+    t.add_argument("--curriculum", default="auto", type=_curriculum_arg,
+                   help="augmentation schedule: none, auto (none on synthetic-easy, else 5,10,15), E1,E2,E3 = "
+                        "epochs at which blur, noise, bloom start, or a named curriculum: "
+                        + "; ".join(f"{c.describe()}. Each stage's strength ramps linearly from its first epoch "
+                                    "to full; the name and stages go into the checkpoint and the exported manifest"
+                                    for c in NAMED.values()).replace("%", "%%"))  # argparse formats help with %
     t.add_argument("--checkpoint-minutes", type=float, default=5.0, help="checkpoint inside an epoch this often (5)")
     t.add_argument("--time-limit-minutes", type=float, default=None,
                    help="stop cleanly (checkpoint, resumable) after this much wall time")

@@ -7,6 +7,9 @@ random half of the batch, so clean images stay in every stage. ``bayer`` (for
 raw-input models trained on grey data) turns every image into an RGGB mosaic of a
 randomly tinted colour version of it.
 
+Named curricula (``--curriculum flight-test``, ``flight.py``) schedule many more
+augmentations, each stage ramping in strength by epoch; ``parse_curriculum`` reads either form.
+
 Augmentations draw from torch's global generator; the trainer reseeds it per step
 from (seed, epoch, step), so a resumed run draws the same augmentations.
 """
@@ -14,8 +17,11 @@ from (seed, epoch, step), so a resumed run draws the same augmentations.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import torch
+
+from .curricula import FORMS, NAMED, NamedCurriculum
 
 STAGES = ("easy", "blur", "noise", "bloom")
 
@@ -41,12 +47,16 @@ class Curriculum:
             return cls(None)
         if text == "auto":
             return cls((5, 10, 15))
-        parts = tuple(int(p) for p in text.split(","))
+        try:
+            parts = tuple(int(p) for p in text.split(","))
+        except ValueError:
+            parts = ()
         if len(parts) != 3 or any(p < 0 for p in parts) or list(parts) != sorted(parts):
-            raise ValueError(f"curriculum {text!r}: expected none, auto or three ascending epochs E1,E2,E3")
+            raise ValueError(f"curriculum {text!r}: expected {FORMS}")
         return cls(parts)  # type: ignore[arg-type]
 
     def stage(self, epoch: int) -> str:
+        """The stage of ``epoch``: easy, blur, noise or bloom."""
         if self.starts is None:
             return "easy"
         name = "easy"
@@ -56,7 +66,28 @@ class Curriculum:
         return name
 
     def describe(self) -> str:
+        """``none`` or ``E1,E2,E3``."""
         return "none" if self.starts is None else ",".join(map(str, self.starts))
+
+    def record(self) -> dict[str, Any]:
+        """JSON-able description for checkpoints and manifests (the same keys as a named curriculum's)."""
+        stages = [] if self.starts is None else [{"name": n, "start": e, "full_at": e, "ops": [n]}
+                                                 for n, e in zip(STAGES[1:], self.starts)]
+        return {"name": self.describe(), "stages": stages}
+
+
+def parse_curriculum(text: str, dataset: str, raw: bool = False) -> Curriculum | NamedCurriculum:
+    """``--curriculum``: a named curriculum (``flight-test``) or a ``Curriculum`` form.
+
+    A named one needs grey input: it ends in its own Bayer round trip, and a raw model's
+    mosaic would be demosaiced and blurred across its colour sites.
+    """
+    key = text.strip().lower()
+    if key in NAMED:
+        if raw:
+            raise ValueError(f"curriculum {key!r} is for grey-input models and datasets, not raw Bayer input")
+        return NAMED[key]
+    return Curriculum.parse(text, dataset, raw)
 
 
 class Augmenter:

@@ -142,6 +142,45 @@ def to_int8(src: Path, dst: Path, dataset: str, calib_n: int) -> None:
                     nodes_to_exclude=output_layer_nodes(onnx.load(str(src))))
 
 
+def training_record(ck: dict[str, Any], run_state: dict[str, Any]) -> dict[str, Any]:
+    """The manifest's ``training`` section from ``best.pt`` (``ck``) and ``last.pt``'s state."""
+    cfg = ck["config"]
+    return {"seed": cfg["seed"], "epochs_run": run_state.get("epoch"), "best_epoch": ck.get("epoch"),
+            "finished": run_state.get("finished"), "samples_per_epoch": cfg["samples_per_epoch"],
+            "batch_size": cfg["batch_size"], "lr": cfg["lr"], "patience": cfg["patience"],
+            "lr_schedule": {k: cfg.get(k) for k in ("lr_decay_start", "lr_final", "lr_peak")},
+            "ema": cfg.get("ema"), "work": cfg.get("work"),
+            "mix": cfg.get("mix"), "mirror": cfg.get("mirror"), "equivariant": cfg.get("equivariant"),
+            "precision": cfg.get("precision", "fp32"),
+            "grow": cfg.get("grow"), "grow_var": cfg.get("grow_var") if cfg.get("grow") else None,
+            "curriculum": cfg["curriculum"], "curriculum_plan": curriculum_plan(ck),
+            "threads": cfg["threads"],
+            "samples_seen": run_state.get("samples_seen", ck.get("samples_seen")),
+            "samples_seen_at_best": ck.get("samples_seen"),
+            "training_time_s": round(float(run_state.get("elapsed_s", ck.get("elapsed_s") or 0.0)), 1),
+            "validation": f"first {cfg['val_n']} samples of the tune split"
+                          + (f" (+ half from {cfg['mix']})" if cfg.get("mix") else "")
+                          + ("; and the same samples through the curriculum at full strength (a fixed draw); "
+                             "best = the lowest mean of the two losses"
+                             if (ck.get("val") or {}).get("val_aug_loss") is not None else ""),
+            "transfer": ck.get("transfer")}
+
+
+def curriculum_plan(ck: dict[str, Any]) -> dict[str, Any] | None:
+    """The curriculum's name and stages as the checkpoint recorded them (checkpoints from before
+    they were recorded: re-derived from the config's ``--curriculum`` text and dataset)."""
+    if ck.get("curriculum") is not None:
+        return ck["curriculum"]
+    from .augment import parse_curriculum
+
+    cfg = ck.get("config", {})
+    try:
+        raw = bool(markerbench.get_dataset(cfg["dataset"]).raw_input)
+        return parse_curriculum(str(cfg.get("curriculum", "auto")), cfg["dataset"], raw).record()
+    except (KeyError, ValueError):
+        return None
+
+
 def sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
@@ -196,20 +235,7 @@ def export(model_name: str, work: str | Path | None = None, models_dir: str | Pa
                   "dtype": "float32", "scale": "uint8 / 255"},
         "output": {"name": "xyp", "shape": ["batch", spec.outputs, "h'", "w'"] if fully_conv else ["batch", spec.outputs]},
         "dataset": {"name": dataset, "version": ck.get("dataset_version"), "seed": markerbench.get_dataset(dataset, seed=cfg.get("dataset_seed")).seed},
-        "training": {"seed": cfg["seed"], "epochs_run": run_state.get("epoch"), "best_epoch": ck.get("epoch"),
-                     "finished": run_state.get("finished"), "samples_per_epoch": cfg["samples_per_epoch"],
-                     "batch_size": cfg["batch_size"], "lr": cfg["lr"], "patience": cfg["patience"],
-                     "lr_schedule": {k: cfg.get(k) for k in ("lr_decay_start", "lr_final", "lr_peak")},
-                     "ema": cfg.get("ema"), "work": cfg.get("work"),
-                     "mix": cfg.get("mix"), "mirror": cfg.get("mirror"), "equivariant": cfg.get("equivariant"),
-                     "precision": cfg.get("precision", "fp32"),
-                     "grow": cfg.get("grow"), "grow_var": cfg.get("grow_var") if cfg.get("grow") else None,
-                     "curriculum": cfg["curriculum"], "threads": cfg["threads"],
-                     "samples_seen": run_state.get("samples_seen", ck.get("samples_seen")),
-                     "samples_seen_at_best": ck.get("samples_seen"),
-                     "training_time_s": round(float(run_state.get("elapsed_s", ck.get("elapsed_s") or 0.0)), 1),
-                     "validation": f"first {cfg['val_n']} samples of the tune split",
-                     "transfer": ck.get("transfer")},
+        "training": training_record(ck, run_state),
         "val": ck.get("val"),
         "git_commit_trained": ck.get("git_commit"), "git_commit_exported": git_commit(),
         "torch_version": torch.__version__, "onnxruntime_version": onnxruntime.__version__, "opset": OPSET,

@@ -31,7 +31,8 @@ import torch
 
 from ..catalog import PATCH, SPECS, ModelSpec
 from . import data as D
-from .augment import Augmenter, Curriculum, random_mirrors
+from .augment import Augmenter, parse_curriculum, random_mirrors
+from .flight import FlightTestAugmenter, NamedCurriculum
 from .loss import eq3_loss, heatmap_loss
 from .grow import convs_of, identity_, insert_, parse_grow, set_held
 from .precision import cpu_has_bf16, set_precision
@@ -199,7 +200,11 @@ class Trainer:
         self.work = Path(cfg.work)  # type: ignore[arg-type]
         self.positives_only = self.spec.position_only
         self.ds = D.dataset(cfg.dataset, cfg.dataset_seed)  # type: ignore[arg-type]
-        self.curriculum = Curriculum.parse(cfg.curriculum, cfg.dataset, bool(self.ds.raw_input))  # type: ignore[arg-type]
+        self.curriculum = parse_curriculum(cfg.curriculum, cfg.dataset, bool(self.ds.raw_input))  # type: ignore[arg-type]
+        # a named curriculum augments whole batches (targets and labels too), see flight.py
+        self.flight = FlightTestAugmenter(self.curriculum) if isinstance(self.curriculum, NamedCurriculum) else None
+        if self.flight is not None and self.spec.raw_input:
+            raise ValueError(f"curriculum {cfg.curriculum!r} is for grey-input models; {cfg.model} takes raw Bayer input")
         if getattr(self.ds, "mode", "patch") != "patch":
             raise ValueError(f"dataset {cfg.dataset} is a {self.ds.mode}-mode dataset; these are patch models")
         self.mix = D.dataset(cfg.mix) if cfg.mix else None
@@ -239,6 +244,9 @@ class Trainer:
                 if ck["config"].get(key, getattr(TrainConfig, key, None)) != asdict(cfg).get(key):
                     raise ValueError(f"--resume: {key}={asdict(cfg).get(key)!r} differs from the checkpoint's "
                                      f"{ck['config'].get(key)!r}")
+            if ck.get("curriculum") is not None and ck["curriculum"] != self.curriculum.record():
+                raise ValueError(f"--resume: curriculum {cfg.curriculum!r} is defined differently from the one the "
+                                 "checkpoint was trained with (its stages are in last.pt's 'curriculum')")
             self.model.load_state_dict(ck["model"])
             self.opt.load_state_dict(ck["optimizer"])
             self.state = State(**ck["state"])
@@ -284,6 +292,9 @@ class Trainer:
                 self.ema.load_state_dict(ck["ema"])
         self.grow_layers(insert=False)
         self.val = D.validation_set(self.ds, cfg.val_n, self.positives_only, self.mix)
+        # The same validation samples at the curriculum's full strength (a fixed draw, the same
+        # on every resume): the clean tune split alone says nothing about robustness.
+        self.val_aug = None if self.flight is None else self.flight.fixed(self.val, D.hash_seed(cfg.seed, 0x5EED, 1))
         if tuple(self.val.x.shape[-2:]) != (PATCH, PATCH):
             raise ValueError(f"dataset {cfg.dataset} has {tuple(self.val.x.shape[-2:])} images; the HSMT4FT models "
                              f"take {PATCH}x{PATCH} patches (train on a {PATCH}x{PATCH} patch dataset)")
@@ -327,12 +338,29 @@ class Trainer:
 
     @torch.no_grad()
     def validate(self) -> dict[str, float]:
+        """Validation figures: ``val_*`` on the clean tune samples; with a named curriculum also
+        ``val_aug_*`` on the same samples augmented at full strength, and ``val_select``, the
+        mean of the two losses, which early stopping and best.pt then use."""
+        out = self._validate(self.val)
+        if self.val_aug is not None:
+            aug = self._validate(self.val_aug)
+            out.update({k.replace("val_", "val_aug_", 1): v for k, v in aug.items()})
+            out["val_select"] = 0.5 * (out["val_loss"] + out["val_aug_loss"])
+        return out
+
+    @property
+    def select_key(self) -> str:
+        """The validation figure early stopping and best.pt minimise."""
+        return "val_loss" if self.val_aug is None else "val_select"
+
+    @torch.no_grad()
+    def _validate(self, val: D.Batch) -> dict[str, float]:
         model = self.eval_model
         model.eval()
         tot, pos, bce, sq, npos, correct = 0.0, 0.0, 0.0, 0.0, 0, 0
-        n = len(self.val.x)
+        n = len(val.x)
         for s in range(0, n, 2048):
-            b = D.Batch(*(getattr(self.val, f)[s : s + 2048] for f in ("x", "xy", "p", "xy_px")))
+            b = D.Batch(*(getattr(val, f)[s : s + 2048] for f in ("x", "xy", "p", "xy_px")))
             logits = model.logits(b.x)
             loss, parts = eq3_loss(logits, b.xy, b.p, b.x.shape[-1] * b.x.shape[-2], self.linear_xy)
             k = len(b.x)
@@ -361,14 +389,16 @@ class Trainer:
         return cfg.lr_final + 0.5 * (peak - cfg.lr_final) * (1.0 + math.cos(math.pi * t))
 
     def checkpoint(self) -> None:
-        _save({"config": asdict(self.cfg), "model": self.model.state_dict(), "optimizer": self.opt.state_dict(),
+        _save({"config": asdict(self.cfg), "curriculum": self.curriculum.record(),
+               "model": self.model.state_dict(), "optimizer": self.opt.state_dict(),
                "state": asdict(self.state), "torch_rng": torch.get_rng_state(), "transfer": self.transfer_note,
                "ema": None if self.ema is None else self.ema.state_dict(),
                "dataset_version": self.ds.version, "torch_version": torch.__version__},
               self.work / "last.pt")
 
     def save_best(self, val: dict[str, float]) -> None:
-        _save({"config": asdict(self.cfg), "model": self.eval_model.state_dict(), "epoch": self.state.epoch,
+        _save({"config": asdict(self.cfg), "curriculum": self.curriculum.record(),
+               "model": self.eval_model.state_dict(), "epoch": self.state.epoch,
                "val": val, "samples_seen": self.state.samples_seen, "elapsed_s": self.state.elapsed_s,
                "dataset": self.cfg.dataset, "dataset_version": self.ds.version, "transfer": self.transfer_note,
                "git_commit": git_commit(), "torch_version": torch.__version__}, self.work / "best.pt")
@@ -415,6 +445,7 @@ class Trainer:
                 print(f"{cfg.model}: epoch {st.epoch}: convolution {layer} inserted "
                       f"(identity centre taps + N(0, {cfg.grow_var:g}/fan_in))", flush=True)
             stage = self.curriculum.stage(st.epoch)
+            strengths = self.curriculum.strengths(st.epoch) if self.flight is not None else {}
             lr = self.lr_at(st.epoch)
             for group in self.opt.param_groups:
                 group["lr"] = lr
@@ -429,7 +460,11 @@ class Trainer:
             n_epoch = 0
             for b in stream.iterate(st.step):
                 torch.manual_seed(D.hash_seed(cfg.seed, st.epoch, st.step, 1))
-                x = self.augment(b.x, stage) if (stage != "easy" or self.augment.bayer) else b.x
+                if self.flight is not None:
+                    b = self.flight(b, strengths)
+                    x = b.x
+                else:
+                    x = self.augment(b.x, stage) if (stage != "easy" or self.augment.bayer) else b.x
                 xy, xy_px = b.xy, b.xy_px
                 if cfg.mirror:
                     x, xy, xy_px = random_mirrors(x, xy, xy_px)
@@ -470,10 +505,10 @@ class Trainer:
             prev_stage = self.curriculum.stage(st.epoch - 1) if st.epoch > 0 else stage
             if stage != prev_stage:
                 st.bad_epochs = 0  # a new curriculum stage gets a fresh patience
-            improved = val["val_loss"] < st.best_val
+            improved = val[self.select_key] < st.best_val
             st.elapsed_s = elapsed0 + time.perf_counter() - t_session
             if improved:
-                st.best_val, st.best_epoch, st.bad_epochs = val["val_loss"], st.epoch, 0
+                st.best_val, st.best_epoch, st.bad_epochs = val[self.select_key], st.epoch, 0
             else:
                 st.bad_epochs += 1
             row = {"epoch": st.epoch, "stage": stage, "train_loss": train_loss, **val,
@@ -483,6 +518,9 @@ class Trainer:
             print(f"{cfg.model} epoch {st.epoch:3d} [{stage}] train {train_loss:.5f} val {val['val_loss']:.5f} "
                   f"val_rmse_axis {val['val_rmse_axis_px']:.4f} px"
                   + (f" val_acc {val['val_acc']:.4f}" if not self.positives_only else "")
+                  + (f" | augmented val {val['val_aug_loss']:.5f} rmse_axis {val['val_aug_rmse_axis_px']:.4f} px"
+                     + (f" acc {val['val_aug_acc']:.4f}" if not self.positives_only else "")
+                     if "val_aug_loss" in val else "")
                   + f"  {rate:,.0f} samples/s{'  *best' if improved else ''}", flush=True)
             if improved:
                 self.save_best(val)
@@ -500,7 +538,7 @@ class Trainer:
         if not st.finished:
             st.finished = f"epochs: reached {cfg.epochs}"
             self.checkpoint()
-        print(f"{cfg.model}: {st.finished}; best val loss {st.best_val:.5f} at epoch {st.best_epoch}; "
+        print(f"{cfg.model}: {st.finished}; best {self.select_key} {st.best_val:.5f} at epoch {st.best_epoch}; "
               f"{st.elapsed_s / 60:.1f} min", flush=True)
         return self.summary()
 
@@ -508,6 +546,7 @@ class Trainer:
         st = self.state
         out = {"model": self.cfg.model, "dataset": self.cfg.dataset, "dataset_version": self.ds.version,
                "finished": st.finished, "epochs_run": st.epoch, "best_epoch": st.best_epoch, "best_val_loss": st.best_val,
+               "best_by": self.select_key, "curriculum": self.curriculum.describe(),
                "samples_seen": st.samples_seen, "elapsed_s": st.elapsed_s, "work": str(self.work)}
         (self.work / "summary.json").write_text(json.dumps(out, indent=2) + "\n")
         return out
@@ -538,6 +577,8 @@ def plot_log(rows: list[dict[str, Any]], path: Path, title: str) -> None:
     fig, ax = plt.subplots(figsize=(6, 3.6), dpi=110)
     ax.plot(ep, [r["train_loss"] for r in rows], label="train")
     ax.plot(ep, [r["val_loss"] for r in rows], label="validation (tune split)")
+    if any("val_aug_loss" in r for r in rows):
+        ax.plot(ep, [r.get("val_aug_loss", math.nan) for r in rows], label="validation, augmented (full strength)")
     ax.set_yscale("log")
     ax.set_xlabel("epoch")
     ax.set_ylabel("loss (Eq. 3)")
