@@ -229,6 +229,12 @@ class Detector:
         position_tolerance_px: how close the top candidate must come to a clean rendered
             marker in the contract checks (declared by the plugin, shown in reports).
         input_bit_depth: 8 (the default) or 16; see the attribute's comment.
+        paper_row: the reference paper's Table I model this detector reproduces (e.g.
+            ``"HSMT4FT"``; one of ``markerbench.reporting.paper.TABLE_I``), or None.
+        paper_difference: one sentence on how it differs from that paper's protocol, shown
+            in the report's "differences from the paper" list when the detector runs.
+        default_baseline: True for the detector that throughput ratios are taken against
+            when it runs and no ``--baseline`` is given (OpenCV's cornerSubPix).
     """
 
     name: ClassVar[str] = ""
@@ -252,6 +258,9 @@ class Detector:
     #: 0 .. 2^bit_depth - 1; 8-bit files keep 0 .. 255), and 8-bit datasets' images as uint8
     #: as before, so such a detector must take both dtypes.
     input_bit_depth: ClassVar[int] = 8
+    paper_row: ClassVar[str | None] = None
+    paper_difference: ClassVar[str | None] = None
+    default_baseline: ClassVar[bool] = False
 
     def __init__(self, **options: Any) -> None:
         self.config: dict[str, Any] = resolve_options(self.name or type(self).__name__, self.options, options)

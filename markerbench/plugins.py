@@ -47,7 +47,7 @@ from markerbench.errors import DuplicateNameError, PluginLoadError, UsageError
 from markerbench.options import check_spec
 
 ENTRY_POINT_GROUP = "markerbench"
-BUILTIN_PLUGINS = ("markerbench.datasets.builtin", "markerbench.datasets.user", *COMMAND_MODULES)
+BUILTIN_PLUGINS = ("markerbench.datasets.builtin", "markerbench.datasets.real", *COMMAND_MODULES)
 #: The distributions shipped in this repository, each with the top-level module its entry
 #: point loads. Both must match for an entry point to count as built-in, so a third-party
 #: package cannot win a name clash just by calling itself ``markerbench-opencv``.

@@ -196,8 +196,10 @@ def test_compare_default_baseline_is_runs(tmp_path, base_dir, capsys):
     doc = json.loads((base_dir / "results.json").read_text())
     assert doc["config"]["baseline_detector"] == "shi-tomasi"  # run's rule: no corner-subpix, the first detector
     assert default_baseline(doc) == doc["config"]["baseline_detector"]
-    with_cs = {"results": [{"detector": "harris"}, {"detector": "corner-subpix"}]}
+    # The baseline is what the detector class declares (recorded on its rows), never a name in core code.
+    with_cs = {"results": [{"detector": "harris"}, {"detector": "corner-subpix", "default_baseline": True}]}
     assert default_baseline(with_cs) == "corner-subpix" and default_baseline({"results": []}) is None
+    assert default_baseline({"results": [{"detector": "harris"}, {"detector": "corner-subpix"}]}) == "harris"
     parser = build_parser()
     run_default = parser.parse_args(["run"]).baseline
     assert run_default is None and parser.parse_args(["compare", "a", "b"]).baseline == run_default

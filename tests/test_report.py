@@ -52,11 +52,12 @@ def results():
             _row("shi-tomasi", rmse_px=1.0607, rmse_axis_px=0.75, median_err_px=0.8, p95_err_px=2.1,
                  precision=0.9, recall=0.85, f1=0.874, accuracy=0.88, threshold=0.0213, fps_single=51234.7,
                  fps_batch=50999.1, fps_single_iqr=812.0, fps_batch_iqr=700.0, batch_size=256,
-                 options={"quality": 0.01, "block": 3}, n_tp=85, n_fp=9, n_fn=15, n_tn=91),
+                 options={"quality": 0.01, "block": 3}, n_tp=85, n_fp=9, n_fn=15, n_tn=91, paper_row="Shi-Tomasi"),
             _row("corner-subpix-oracle", rmse_px=0.535, rmse_axis_px=0.378, median_err_px=0.4, p95_err_px=1.0,
                  precision=0.86, recall=0.9, f1=0.88, accuracy=0.85, threshold=96.8, fps_single=39000.0,
-                 fps_batch=38000.0, oracle=True),
-            _row("sift", status="failed", error=ERROR_TEXT, n_samples=None, n_positive=None, threads=None),
+                 fps_batch=38000.0, oracle=True, paper_row="cornerSubPix"),
+            _row("sift", status="failed", error=ERROR_TEXT, n_samples=None, n_positive=None, threads=None,
+                 paper_row="SIFT"),
         ],
     }
 
@@ -86,7 +87,7 @@ def test_markdown_content(tmp_path, results, errors):
     write_reports(tmp_path, results, errors)
     md = (tmp_path / "report.md").read_text(encoding="utf-8")
     assert "| Detector | RMSE px (per-axis) | RMSE (paper) | F1 | F1 (paper) | Acc | Acc (paper) | FPS | FPS (paper) |" in md
-    # shi-tomasi maps to the paper's Shi-Tomasi row; the oracle to cornerSubPix.
+    # shi-tomasi declares the paper's Shi-Tomasi row (recorded on its row); the oracle cornerSubPix.
     shi = next(line for line in md.splitlines() if line.startswith("| shi-tomasi |"))
     assert "0.75" in shi and "0.87" in shi and "0.88" in shi and "39,525" in shi and "51,235" in shi
     oracle_rows = [line for line in md.splitlines() if line.startswith("| corner-subpix-oracle †oracle |")]

@@ -17,7 +17,7 @@ from markerbench.datasets.synthetic.datasets import (
 )
 
 CLASSES = [SyntheticEasy, SyntheticMedium]
-REGEN = "regenerate with: python -m markerbench.datasets.synthetic.datasets (and bump the version if bytes changed)"
+REGEN = "regenerate with: python -m markerbench.datasets.synthetic.manifests (and bump the version if bytes changed)"
 
 
 def collect(ds, split, n, chunk_size=None):
@@ -130,9 +130,9 @@ def test_registered_by_builtin_plugin():
 def test_missing_photo_names_the_file(tmp_path, monkeypatch):
     (tmp_path / "negatives").mkdir()
     monkeypatch.setenv("MARKERBENCH_DATA", str(tmp_path))
-    negatives._sources.cache_clear()
+    negatives.photo_sources.cache_clear()
     try:
         with pytest.raises(DatasetError, match=negatives.PHOTOS[0]):
             next(SyntheticEasy().iter_chunks("test", 4))
     finally:
-        negatives._sources.cache_clear()
+        negatives.photo_sources.cache_clear()

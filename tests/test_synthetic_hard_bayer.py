@@ -15,7 +15,7 @@ from markerbench.datasets.synthetic.geometry import MarkerParams
 from markerbench.datasets.synthetic.hard_datasets import SyntheticBayer, SyntheticHard
 
 CLASSES = [SyntheticHard, SyntheticBayer]
-REGEN = "regenerate with: python -m markerbench.datasets.synthetic.datasets (and bump the version if bytes changed)"
+REGEN = "regenerate with: python -m markerbench.datasets.synthetic.manifests (and bump the version if bytes changed)"
 COMMON_META = {"x", "y", "sx", "sy", "r1_deg", "r2_deg", "dark", "bright", "background", "contrast", "noise",
                "negative_kind", "photo", "tint_red", "tint_blue"}
 HARD_META = COMMON_META | {"confidence", "blur", "gradient", "gradient_angle_deg", "foreshortening", "payload_x",

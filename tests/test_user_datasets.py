@@ -18,7 +18,7 @@ from markerbench.hookspecs import hookimpl
 from markerbench.options import Option
 from markerbench.plugins import build_registry
 from markerbench.reporting.dataset_notes import dataset_notes
-from markerbench.datasets.user import real_dataset_classes
+from markerbench.datasets.real import real_dataset_classes
 from markerbench.datasets.video import VideoDataset
 
 H, W = 40, 60

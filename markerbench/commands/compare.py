@@ -55,17 +55,20 @@ def register_commands(subparsers: Any) -> None:
 
 
 class _Named(NamedTuple):
-    """A detector as ``choose_baseline`` sees one: its name."""
+    """A detector as ``choose_baseline`` sees one: its name and whether it is the declared baseline."""
 
     name: str
+    default_baseline: bool
 
 
 def default_baseline(doc: Mapping[str, Any]) -> str | None:
     """``run``'s rule over a results document's detectors, in their order (None: no rows)."""
     from markerbench.running.throughput import choose_baseline
 
-    names = dict.fromkeys(str(r.get("detector")) for r in doc.get("results") or [])
-    return choose_baseline([_Named(n) for n in names])  # type: ignore[list-item]  # only .name is read
+    rows = doc.get("results") or []
+    names = dict.fromkeys(str(r.get("detector")) for r in rows)
+    declared = {str(r.get("detector")) for r in rows if r.get("default_baseline")}
+    return choose_baseline([_Named(n, n in declared) for n in names])  # type: ignore[list-item]
 
 
 def cmd_compare(args: argparse.Namespace) -> int:

@@ -40,18 +40,6 @@ TABLE_I: tuple[PaperRow, ...] = (
     PaperRow("HSMT4FT Wider", 0.067, 0.99, 0.99, 5252, cnn=True),
 )
 
-#: markerbench detector name -> the paper's model name. The paper seeded cornerSubPix at
-#: the rounded true position, so only the oracle variant is comparable with its row.
-DETECTOR_TO_PAPER: dict[str, str] = {
-    "shi-tomasi": "Shi-Tomasi",
-    "harris": "Harris",
-    "sift": "SIFT",
-    "corner-subpix-oracle": "cornerSubPix",
-    "hsmt4ft": "HSMT4FT",
-    "mixed-centroid": "Mixed Centroid",
-    "hsmt4ft-wider": "HSMT4FT Wider",
-}
-
 CITATION = (
     "Melo, Máximo, Castro, \"High Speed Marker Tracking for Flight Tests\", "
     "IEEE Latin America Transactions 20(10), 2022, Table I"
@@ -75,7 +63,6 @@ NOTES: tuple[str, ...] = (
 _BY_MODEL = {row.model: row for row in TABLE_I}
 
 
-def paper_row(detector: str) -> PaperRow | None:
-    """The paper's Table I row that ``detector`` reproduces, or None if there is none."""
-    model = DETECTOR_TO_PAPER.get(detector)
-    return None if model is None else _BY_MODEL[model]
+def paper_row(model: str | None) -> PaperRow | None:
+    """The paper's Table I row of ``model`` (a detector's declared ``paper_row``), or None."""
+    return None if model is None else _BY_MODEL.get(model)

@@ -190,7 +190,7 @@ def _best_texts(rows: Sequence[Mapping[str, Any]], cols: Sequence[Column]) -> di
 
 def _paper(attr: str, formatter: Callable[[float], str]) -> Callable[[Mapping[str, Any]], str]:
     def get(row: Mapping[str, Any]) -> str:
-        p = paper_row(str(row.get("detector")))
+        p = paper_row(row.get("paper_row"))
         return fmt.DASH if p is None else formatter(getattr(p, attr))
 
     return get

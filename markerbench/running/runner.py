@@ -222,6 +222,8 @@ def base_row(det: Detector, plugin: dict[str, str], dataset: Dataset, settings: 
     row.update({"status": "ok", "error": None, "plugin": plugin["name"], "plugin_version": plugin["version"],
                 "description": det.description, "options": dict(det.config), "oracle": bool(det.oracle),
                 "constant_score": bool(det.constant_score), "raw_input": bool(det.raw_input),
+                "paper_row": det.paper_row, "paper_difference": det.paper_difference,
+                "default_baseline": bool(det.default_baseline),
                 "threads": settings.threads, "radius_px": settings.radius, "tune_n": settings.tune_n,
                 "accuracy_where": where})
     return row

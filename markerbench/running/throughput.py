@@ -34,9 +34,6 @@ DEFAULT_ROUNDS = 11
 #: How ``markerbench run`` times patch detectors: in interleaved rounds (the default, this
 #: module) or one detector after another (``sequential``, the DESIGN's plain pass).
 TIMING_MODES = ("interleaved", "sequential")
-#: The detector a run's throughput ratios are taken against when it is in the run: the
-#: comparison the paper (and issue #3's throughput goal) makes.
-DEFAULT_BASELINE = "corner-subpix"
 #: Before each detector's timed calls in a round: wait until the process's other threads
 #: are idle (ONNX Runtime's intra-op threads spin for 30-100 ms after a run; a detector
 #: timed inside that window lost 2-3x here), then this much of its own untimed work.
@@ -138,15 +135,17 @@ def interleaved_timing(dets: Sequence[Detector], rows: Sequence[dict[str, Any]],
 
 def choose_baseline(dets: Sequence[Detector], requested: str | None = None) -> str | None:
     """The baseline of a run's throughput ratios: ``requested`` (which must be in the run),
-    else ``corner-subpix`` when it runs, else the run's first detector (None for no detectors)."""
+    else the first detector whose class declares ``default_baseline`` (corner-subpix), else
+    the run's first detector (None for no detectors)."""
     names = [d.name for d in dets]
     if requested is not None:
         if requested not in names:
             raise UsageError(f"timing baseline {requested!r} is not one of the run's detectors "
                              f"({', '.join(names)}); add it to --detectors")
         return requested
-    if DEFAULT_BASELINE in names:
-        return DEFAULT_BASELINE
+    declared = [d.name for d in dets if getattr(d, "default_baseline", False)]
+    if declared:
+        return declared[0]
     return names[0] if names else None
 
 

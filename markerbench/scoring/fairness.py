@@ -44,8 +44,6 @@ def _dataset_of(doc: Mapping[str, Any]) -> Any:
 
 def extra_protocol_notes(doc: Mapping[str, Any]) -> dict[str, Any]:
     """Protocol notes that depend on the rows: oracles, threads, tuning, intervals, paper differences."""
-    from markerbench.reporting.paper import DETECTOR_TO_PAPER
-
     rows = [r for r in doc.get("results") or [] if isinstance(r, Mapping)]
     config = doc.get("config") or {}
     env = doc.get("environment") or {}
@@ -74,14 +72,14 @@ def extra_protocol_notes(doc: Mapping[str, Any]) -> dict[str, Any]:
                                 "repeats with its IQR" + (f"; {b['note']}" if b.get("note") else ""))
     else:
         notes["uncertainty"] = f"no bootstrap intervals ({b.get('skipped', 'disabled')})"
-    mapped = sorted({str(r["detector"]) for r in rows if str(r["detector"]) in DETECTOR_TO_PAPER})
+    mapped = [r for r in rows if r.get("paper_row")]
     notes["paper_differences"] = paper_differences(mapped, rows, config) if mapped else []
     return notes
 
 
-def paper_differences(mapped: list[str], rows: list[Mapping[str, Any]], config: Mapping[str, Any]) -> list[str]:
-    """How this run's protocol differs from the paper's, for the rows mapped to its Table I."""
-    names = set(mapped)
+def paper_differences(mapped: list[Mapping[str, Any]], rows: list[Mapping[str, Any]],
+                      config: Mapping[str, Any]) -> list[str]:
+    """How this run's protocol differs from the paper's, for the rows that declare a Table I row."""
     out = [
         "RMSE: the paper's Table I RMSE is per axis (sqrt of the mean of dx² and dy² pooled) = markerbench's "
         "rmse_axis_px = rmse_px/√2; the Table I layout shows rmse_axis_px, the other tables the Euclidean rmse_px.",
@@ -96,22 +94,9 @@ def paper_differences(mapped: list[str], rows: list[Mapping[str, Any]], config: 
         f"Test set: the paper used 16,000 positives and as many negatives; this run {config.get('n')} samples "
         "(half positives).",
     ]
-    if names & {"harris", "shi-tomasi"}:
-        out.append("Harris / Shi-Tomasi: the notebook discarded candidates farther than 4 px from the true position "
-                   "(a ground-truth gate); here the top candidate counts wherever it is (a far-off one is a false "
-                   "positive and a miss).")
-    if "corner-subpix-oracle" in names:
-        out.append("cornerSubPix: the paper seeded it with the rounded TRUE position; only corner-subpix-oracle "
-                   "does so (flagged oracle) and it alone maps to the paper's row; its +0.5 px shift also defeated "
-                   "the notebook's 'did not move' check, making every constant negative a false positive "
-                   "(reject_unmoved restores the intended check).")
-    if "sift" in names:
-        out.append("SIFT: the notebook averaged all keypoint positions; markerbench's sift votes for the centre "
-                   "through matches with rendered templates (position=mean reproduces the notebook).")
+    # What each detector declares about its own departure from the paper (once each, in row order).
+    out += list(dict.fromkeys(str(r["paper_difference"]) for r in mapped if r.get("paper_difference")))
     if any(r.get("variant") == "tuned" for r in rows):
         out.append("Options: the paper used the notebook's options; rows marked (tuned) use options searched on "
                    "the tune split (never the test split).")
-    if names & {"hsmt4ft", "mixed-centroid", "hsmt4ft-wider"}:
-        out.append("CNN FPS: the paper measured its CNNs with OpenVINO on an integrated GPU in fp16, batch 32; "
-                   "here on this machine's CPU.")
     return out

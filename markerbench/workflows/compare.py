@@ -24,7 +24,7 @@ naming each difference.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Mapping
 
 from markerbench.scoring import table
@@ -45,7 +45,8 @@ class Tolerances:
     rmse_rel: float = 0.10  # rmse_px may grow by 10 % of the base value
     f1_abs: float = 0.01  # f1 may drop by 0.01
     fps_rel: float = 0.30  # fps / fps(baseline) may drop by 30 % of the base ratio
-    baseline_detector: str = "shi-tomasi"
+    #: None: BASE's declared default baseline (a row flagged default_baseline), else its first detector
+    baseline_detector: str | None = None
     fps_keys: tuple[str, ...] = GATED_FPS_KEYS  # FPS_KEYS: also gate fps_single
     allow_missing: bool = False
 
@@ -183,9 +184,20 @@ def config_diff(base: Mapping[str, Any], new: Mapping[str, Any]) -> list[str]:
     return out
 
 
+def declared_baseline(doc: Mapping[str, Any]) -> str | None:
+    """The first row's detector that declares itself the default baseline, else the first detector."""
+    rows = [r for r in doc.get("results") or [] if isinstance(r, Mapping)]
+    for r in rows:
+        if r.get("default_baseline"):
+            return str(r["detector"])
+    return str(rows[0]["detector"]) if rows else None
+
+
 def compare(base: Mapping[str, Any], new: Mapping[str, Any], tol: Tolerances | None = None) -> Comparison:
     """Compare two results dicts; see the module docstring for the gate."""
     tol = tol or Tolerances()
+    if tol.baseline_detector is None:
+        tol = replace(tol, baseline_detector=declared_baseline(base))
     brows = {_key(r): r for r in base.get("results", [])}
     nrows = {_key(r): r for r in new.get("results", [])}
     bratio, nratio = fps_ratios(base, tol.baseline_detector), fps_ratios(new, tol.baseline_detector)

@@ -17,9 +17,8 @@ no cue for the marker/no-marker decision.
 from __future__ import annotations
 
 import hashlib
-import json
 from pathlib import Path
-from typing import Any, Callable, ClassVar, Iterator
+from typing import Any, ClassVar, Iterator
 
 import numpy as np
 
@@ -255,19 +254,6 @@ def manifest_path(cls: type[_SyntheticPatches]) -> Path:
     return data_dir() / cls.name / f"v{cls.version}.json"
 
 
-def write_manifests() -> list[Path]:
-    """Regenerate datasets/<name>/v<version>.json of every synthetic dataset (run: python -m markerbench.datasets.synthetic.datasets)."""
-    from markerbench.datasets.synthetic.hard_datasets import SyntheticBayer, SyntheticHard  # imports this module
-
-    written = []
-    for cls in (SyntheticEasy, SyntheticMedium, SyntheticHard, SyntheticBayer):
-        path = manifest_path(cls)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(cls().manifest(), indent=2) + "\n")
-        written.append(path)
-    return written
-
-
 def _whole(value: Any, low: int, message: str) -> int:
     try:
         out = int(value)
@@ -294,8 +280,3 @@ def _concat(parts: list[Chunk]) -> Chunk:
                  images=np.concatenate([p.images for p in parts]),
                  points=[pt for p in parts for pt in p.points], ids=None,
                  meta={k: np.concatenate([p.meta[k] for p in parts]) for k in parts[0].meta})
-
-
-if __name__ == "__main__":
-    for p in write_manifests():
-        print(p)

@@ -35,7 +35,7 @@ def photo_checksums() -> dict[str, str]:
 
 
 @lru_cache(maxsize=1)
-def _sources() -> tuple[np.ndarray, ...]:
+def photo_sources() -> tuple[np.ndarray, ...]:
     """The scaled photos as float32 arrays, in source-index order (decoded once per process)."""
     import cv2
 
@@ -59,7 +59,7 @@ def crop_photos(rng: np.random.Generator, n: int, shape: tuple[int, int] = (24, 
     The source index is ``2 * photo + scale`` (photo in ``PHOTOS`` order, scale 0 = 1x,
     1 = 0.5x).
     """
-    images = _sources()
+    images = photo_sources()
     h, w = shape
     counts = np.array([(im.shape[0] - h + 1) * (im.shape[1] - w + 1) for im in images], dtype=np.int64)
     pos = rng.integers(0, counts.sum(), n)  # one draw picks photo, scale and corner together

@@ -258,7 +258,7 @@ def inside(points: np.ndarray, shape: tuple[int, int], margin: float = MARGIN_PX
 @lru_cache(maxsize=1)
 def _photos() -> tuple[np.ndarray, ...]:
     """The photos at 1x as uint8 (exact: the decoded values are whole numbers)."""
-    return tuple(np.ascontiguousarray(s.astype(np.uint8)) for s in negatives._sources()[0::2])
+    return tuple(np.ascontiguousarray(s.astype(np.uint8)) for s in negatives.photo_sources()[0::2])
 
 
 def _lists(d: Mapping[str, Any]) -> dict[str, Any]:

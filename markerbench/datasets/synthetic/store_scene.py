@@ -489,7 +489,7 @@ def ground_truth(p: SequenceParams, t: float, k: np.ndarray, dist: np.ndarray, w
     """
     import cv2
 
-    from markerbench.datasets.synthetic.store_render import distort
+    from markerbench.datasets.synthetic.lens import distort
 
     poses = {b: camera_from_body(p, t, b, shake) for b in bodies}
     planes = {b: (poses[b][0] @ body.normals.T).T for b, body in bodies.items()}

@@ -16,12 +16,24 @@ __version__ = "0.1.0"
 
 @hookimpl
 def register_detectors() -> list[type]:
-    """One detector per ONNX file in ``models/`` (none is registered for a missing file), plus
-    the whole-frame detectors whose model files are present."""
+    """One detector per ONNX file in ``models/`` (none is registered for a missing file), the
+    saddle-refined hybrids of those present, plus the whole-frame detectors whose model files
+    are present."""
     from .frame_detector import shipped_frame_detectors
     from .onnx_detector import shipped_detectors
+    from .saddle_refine import shipped_saddle_detectors
 
-    return [*shipped_detectors(), *shipped_frame_detectors()]
+    classes = [*shipped_detectors(), *shipped_saddle_detectors(), *shipped_frame_detectors()]
+    for cls in classes:  # set per class: variants (tta, fp16, hybrids) are built from their parent's class
+        cls.paper_row = PAPER_ROWS.get(cls.name)
+        cls.paper_difference = CNN_FPS_DIFFERENCE if cls.paper_row else None
+    return classes
+
+
+#: The paper's Table I rows these networks reproduce (the exported fp32 networks only).
+PAPER_ROWS = {"hsmt4ft": "HSMT4FT", "mixed-centroid": "Mixed Centroid", "hsmt4ft-wider": "HSMT4FT Wider"}
+CNN_FPS_DIFFERENCE = ("CNN FPS: the paper measured its CNNs with OpenVINO on an integrated GPU in fp16, batch 32; "
+                      "here on this machine's CPU.")
 
 
 @hookimpl

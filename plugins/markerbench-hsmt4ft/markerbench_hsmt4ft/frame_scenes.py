@@ -80,9 +80,9 @@ def random_frame(rng: np.random.Generator, shape: tuple[int, int] = (120, 160), 
                           r2=rng.uniform(0, np.pi, k), dark=dark, bright=bright, background=np.zeros(k))
     h, w = shape
     if background == "photo":
-        from markerbench.datasets.synthetic.negatives import _sources
+        from markerbench.datasets.synthetic.negatives import photo_sources
 
-        src = _sources()[int(rng.integers(len(_sources())))]
+        src = photo_sources()[int(rng.integers(len(photo_sources())))]
         reps = (-(-h // src.shape[0]), -(-w // src.shape[1]))
         big = np.tile(src, reps)
         y0 = int(rng.integers(big.shape[0] - h + 1))

@@ -18,8 +18,10 @@ def register_detectors() -> list[type]:
     from .corner_subpix import CornerSubPix, OracleCornerSubPix
     from .frame_subpix import HarrisSubpix, ShiTomasiSubpix
     from .harris import Harris
+    from .saddle import ShiTomasiSaddle, ShiTomasiSaddleFrame
     from .shi_tomasi import ShiTomasi
     from .sift import Sift
 
-    return [Harris, ShiTomasi, Sift, CornerSubPix, OracleCornerSubPix,
-            ShiTomasiSubpix, HarrisSubpix, Aruco, ArucoSubpix, ArucoContour, ArucoApriltag, Charuco]
+    return [Harris, ShiTomasi, Sift, CornerSubPix, OracleCornerSubPix, ShiTomasiSaddle,
+            ShiTomasiSubpix, HarrisSubpix, ShiTomasiSaddleFrame,
+            Aruco, ArucoSubpix, ArucoContour, ArucoApriltag, Charuco]

@@ -145,6 +145,7 @@ class CornerSubPix(Detector):
     """
 
     name = "corner-subpix"
+    default_baseline = True  # throughput ratios are taken against it (the paper's comparison)
     description = ("OpenCV cornerSubPix seeded at Shi-Tomasi corners (or the patch centre), "
                    "no ground truth; score = central-symmetry X-corner evidence at the refined point")
     modes = frozenset({"patch"})
@@ -225,6 +226,11 @@ class OracleCornerSubPix(OracleDetector):
     """
 
     name = "corner-subpix-oracle"
+    paper_row = "cornerSubPix"  # the paper seeded cornerSubPix at the rounded true position, as this does
+    paper_difference = ("cornerSubPix: the paper seeded it with the rounded TRUE position; only corner-subpix-oracle "
+                        "does so (flagged oracle) and it alone maps to the paper's row; its +0.5 px shift also "
+                        "defeated the notebook's 'did not move' check, making every constant negative a false "
+                        "positive (reject_unmoved restores the intended check).")
     description = ("ORACLE: OpenCV cornerSubPix seeded with the rounded ground-truth position (the paper's "
                    "protocol); score = 100 - shift from the seed")
     modes = frozenset({"patch"})

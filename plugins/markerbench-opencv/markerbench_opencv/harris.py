@@ -15,6 +15,10 @@ class Harris(GoodFeaturesDetector):
     """
 
     name = "harris"
+    paper_row = "Harris"
+    paper_difference = ("Harris / Shi-Tomasi: the notebook discarded candidates farther than 4 px from the true "
+                        "position (a ground-truth gate); here the top candidate counts wherever it is (a far-off one "
+                        "is a false positive and a miss).")
     description = "OpenCV Harris corners (goodFeaturesToTrack, useHarrisDetector), whole-pixel; score = Harris response"
     modes = frozenset({"patch"})
     use_harris = True

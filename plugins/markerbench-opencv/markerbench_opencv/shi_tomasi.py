@@ -13,6 +13,10 @@ class ShiTomasi(GoodFeaturesDetector):
     """
 
     name = "shi-tomasi"
+    paper_row = "Shi-Tomasi"
+    paper_difference = ("Harris / Shi-Tomasi: the notebook discarded candidates farther than 4 px from the true "
+                        "position (a ground-truth gate); here the top candidate counts wherever it is (a far-off one "
+                        "is a false positive and a miss).")
     description = "OpenCV Shi-Tomasi corners (goodFeaturesToTrack), whole-pixel; score = min eigenvalue"
     modes = frozenset({"patch"})
     use_harris = False

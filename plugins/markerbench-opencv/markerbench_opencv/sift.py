@@ -57,6 +57,9 @@ class Sift(Detector):
     """
 
     name = "sift"
+    paper_row = "SIFT"
+    paper_difference = ("SIFT: the notebook averaged all keypoint positions; markerbench's sift votes for the centre "
+                        "through matches with rendered templates (position=mean reproduces the notebook).")
     description = ("OpenCV SIFT keypoints matched to rendered Secchi templates, voting for the centre; "
                    "score = summed match similarity")
     modes = frozenset({"patch"})
