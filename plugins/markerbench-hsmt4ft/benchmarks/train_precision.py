@@ -24,6 +24,7 @@ import torch
 
 from markerbench_hsmt4ft.training.models import build
 from markerbench_hsmt4ft.training.precision import cpu_has_bf16, set_precision
+from markerbench_hsmt4ft.training.checkpoints import read_checkpoint
 
 
 def steps_per_s(model: torch.nn.Module, batch: int, steps: int) -> float:
@@ -43,7 +44,7 @@ def rounding(name: str, checkpoint: str) -> None:
     from markerbench_hsmt4ft.training.data import dataset
     from markerbench_hsmt4ft.training.export import restore
 
-    ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    ck = read_checkpoint(checkpoint)
     model = restore(name, ck)
     xs, pts = [], []
     for chunk in dataset("synthetic-easy").iter_chunks("tune", 8000):

@@ -17,6 +17,7 @@ from markerbench_hsmt4ft.training import curricula as CU
 from markerbench_hsmt4ft.training import flight as FL
 from markerbench_hsmt4ft.training.augment import Curriculum, parse_curriculum
 from markerbench_hsmt4ft.training.data import Batch
+from markerbench_hsmt4ft.training.checkpoints import read_checkpoint
 
 W = 24
 HARD_CHESS = FL.HARD_KINDS.index("chessboard")
@@ -298,13 +299,13 @@ def test_a_tiny_run_lowers_the_loss_and_export_records_the_curriculum(tmp_path):
     assert {"val_loss", "val_aug_loss", "val_aug_rmse_axis_px", "val_aug_acc", "val_select"} <= set(v0)
     assert v0["val_select"] == pytest.approx(0.5 * (v0["val_loss"] + v0["val_aug_loss"]))
     train(_cfg(tmp_path / "w"))
-    ck = torch.load(tmp_path / "w" / "last.pt", weights_only=False)
+    ck = read_checkpoint(tmp_path / "w" / "last.pt")
     log = ck["state"]["log"]
     assert [r["stage"] for r in log] == ["easy", "photometric"]
     assert log[-1]["val_select"] < 0.85 * v0["val_select"] and log[-1]["train_loss"] < log[0]["train_loss"]
     assert ck["curriculum"] == FL.FLIGHT_TEST.record() and ck["config"]["curriculum"] == "flight-test"
     # the manifest's training section, as export writes it (test_precision runs a whole export)
-    best = torch.load(tmp_path / "w" / "best.pt", weights_only=False)
+    best = read_checkpoint(tmp_path / "w" / "best.pt")
     man = json.loads(json.dumps(training_record(best, ck["state"])))
     assert man["curriculum"] == "flight-test"
     assert man["curriculum_plan"]["name"] == "flight-test"
@@ -323,7 +324,7 @@ def test_a_killed_run_resumes_exactly_with_every_augmentation_on(tmp_path, monke
     train(_cfg(tmp_path / "a", **kw))
     train(_cfg(tmp_path / "b", stop_after_steps=4, **kw))
     train(_cfg(tmp_path / "b", resume=True, **kw))
-    a, b = (torch.load(tmp_path / d / "last.pt", weights_only=False) for d in "ab")
+    a, b = (read_checkpoint(tmp_path / d / "last.pt") for d in "ab")
     assert a["state"]["samples_seen"] == b["state"]["samples_seen"] == 192
     for k in a["model"]:
         assert torch.equal(a["model"][k], b["model"][k]), k

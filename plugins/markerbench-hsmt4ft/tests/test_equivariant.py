@@ -8,6 +8,7 @@ pytest.importorskip("kornia")
 
 from markerbench_hsmt4ft.training import equivariant as E  # noqa: E402
 from markerbench_hsmt4ft.training import models as M  # noqa: E402
+from markerbench_hsmt4ft.training.checkpoints import read_checkpoint
 
 D2_MODELS = ["hsmt4ft", "hsmt4ft-wider", "hsmt4ft-narrow", "hsmt4ft-pos", "hsmt4ft-s2", "hsmt4ft-s2w"]
 
@@ -114,7 +115,7 @@ def test_equivariant_training_lowers_the_loss_resumes_and_exports_the_plain_grap
 
     work = tmp_path / "w"
     train(_cfg(work, epochs=3))
-    ck = torch.load(work / "last.pt", weights_only=False)
+    ck = read_checkpoint(work / "last.pt")
     log = ck["state"]["log"]
     assert log[-1]["val_loss"] < 0.95 * log[0]["val_loss"]
     with pytest.raises(ValueError, match="equivariant"):
@@ -126,7 +127,7 @@ def test_equivariant_training_lowers_the_loss_resumes_and_exports_the_plain_grap
     mans = export("hsmt4ft", work=work, models_dir=models, evaluate=False)
     man = json.loads((models / "hsmt4ft.json").read_text())
     assert man["training"]["equivariant"] == "d2" and mans["hsmt4ft"]["parameters"] == 8511
-    best = torch.load(work / "best.pt", weights_only=False)
+    best = read_checkpoint(work / "best.pt")
     plain = restore("hsmt4ft", best)
     x = np.random.default_rng(0).random((8, 1, 24, 24), dtype=np.float32)
     sess = ort.InferenceSession(str(models / "hsmt4ft.onnx"), providers=["CPUExecutionProvider"])

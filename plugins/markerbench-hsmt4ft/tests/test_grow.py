@@ -8,6 +8,7 @@ pytest.importorskip("kornia")
 
 from markerbench_hsmt4ft.training import grow as G  # noqa: E402
 from markerbench_hsmt4ft.training import models as M  # noqa: E402
+from markerbench_hsmt4ft.training.checkpoints import read_checkpoint
 
 
 def test_a_held_valid_layer_crops_and_replicates_channels():
@@ -64,7 +65,7 @@ def _cfg(tmp, **kw):
 
 
 def _ckpt(work):
-    return torch.load(work / "last.pt", weights_only=False)
+    return read_checkpoint(work / "last.pt")
 
 
 def test_layers_stay_identities_until_their_epoch_then_train(tmp_path):

@@ -13,6 +13,7 @@ pytest.importorskip("onnx")
 from markerbench_hsmt4ft.catalog import SPECS  # noqa: E402
 from markerbench_hsmt4ft.training import models as M  # noqa: E402
 from markerbench_hsmt4ft.training.loss import eq3_loss  # noqa: E402
+from markerbench_hsmt4ft.training.checkpoints import read_checkpoint
 
 
 @pytest.mark.parametrize("name", sorted(SPECS))
@@ -122,7 +123,7 @@ def _cfg(tmp, **kw):
 
 
 def _state(work):
-    ck = torch.load(work / "last.pt", weights_only=False)
+    ck = read_checkpoint(work / "last.pt")
     return ck
 
 
@@ -201,7 +202,7 @@ def test_ema_weights_are_validated_saved_and_resumed(tmp_path):
 
     straight, killed = tmp_path / "a", tmp_path / "b"
     train(_cfg(straight, ema=0.9, epochs=1))  # one epoch: best.pt is that epoch's end, as last.pt
-    last, best = _state(straight), torch.load(straight / "best.pt", weights_only=False)
+    last, best = _state(straight), read_checkpoint(straight / "best.pt")
     ema = {k[len("module."):]: v for k, v in last["ema"].items() if k.startswith("module.")}
     assert set(ema) == set(last["model"])
     assert any(not torch.equal(ema[k], last["model"][k]) for k in ema)  # the average is not the raw weights
@@ -221,7 +222,7 @@ def test_init_from_a_trained_position_net(tmp_path):
     train_pos.run()
     t = Trainer(_cfg(tmp_path / "hsmt4ft", init_from="hsmt4ft-pos", epochs=1))
     t.setup()
-    src = torch.load(tmp_path / "hsmt4ft-pos" / "best.pt", weights_only=False)["model"]
+    src = read_checkpoint(tmp_path / "hsmt4ft-pos" / "best.pt")["model"]
     assert torch.equal(t.model.convs[2].weight, src["convs.2.weight"])
     assert t.transfer_note and len(t.transfer_note["copied"]) == 12
 

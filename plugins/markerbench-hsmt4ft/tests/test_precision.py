@@ -8,6 +8,7 @@ pytest.importorskip("kornia")
 
 from markerbench_hsmt4ft.training import models as M  # noqa: E402
 from markerbench_hsmt4ft.training.precision import bf16_layers, set_precision  # noqa: E402
+from markerbench_hsmt4ft.training.checkpoints import read_checkpoint
 
 
 def test_the_early_convolutions_run_bf16_and_the_last_two_stay_fp32():
@@ -61,17 +62,17 @@ def test_bf16_training_lowers_the_loss_resumes_in_fp32_and_records_it(tmp_path):
         return TrainConfig(**base)
 
     train(cfg())
-    ck = torch.load(tmp_path / "w" / "last.pt", weights_only=False)
+    ck = read_checkpoint(tmp_path / "w" / "last.pt")
     log = ck["state"]["log"]
     assert log[-1]["val_loss"] < 0.95 * log[0]["val_loss"]
     assert ck["config"]["precision"] == "bf16"
     train(cfg(epochs=4, resume=True, precision="fp32"))  # a last fp32 polish may follow
-    ck = torch.load(tmp_path / "w" / "last.pt", weights_only=False)
+    ck = read_checkpoint(tmp_path / "w" / "last.pt")
     assert ck["state"]["epoch"] == 4 and ck["config"]["precision"] == "fp32"
     models = tmp_path / "models"
     models.mkdir()
     export("hsmt4ft", work=tmp_path / "w", models_dir=models, evaluate=False)
-    best = torch.load(tmp_path / "w" / "best.pt", weights_only=False)  # saved by either phase
+    best = read_checkpoint(tmp_path / "w" / "best.pt")  # saved by either phase
     assert json.loads((models / "hsmt4ft.json").read_text())["training"]["precision"] == best["config"]["precision"]
     with pytest.raises(ValueError, match="plain convolution stacks"):
         train(cfg(model="mixed-centroid", work=str(tmp_path / "c")))

@@ -31,6 +31,7 @@ from ..onnx_detector import choose_batch_size, detector_class, make_session
 from . import data as D
 from .models import LINEAR_XY, HeatmapNet, MixedCentroid, build, macs
 from .train import DEFAULT_WORK, git_commit
+from .checkpoints import read_checkpoint
 
 OPSET = 18
 MAX_DIFF = 1e-4
@@ -204,9 +205,9 @@ def export(model_name: str, work: str | Path | None = None, models_dir: str | Pa
     best = work / "best.pt"
     if not best.exists():
         raise FileNotFoundError(f"{best} not found: run `markerbench train {model_name}` first")
-    ck = torch.load(best, map_location="cpu", weights_only=False)
+    ck = read_checkpoint(best)
     last = work / "last.pt"
-    run_state = torch.load(last, map_location="cpu", weights_only=False)["state"] if last.exists() else {}
+    run_state = read_checkpoint(last)["state"] if last.exists() else {}
     model = restore(model_name, ck)
     cfg = ck["config"]
     dataset = cfg["dataset"]
@@ -464,7 +465,7 @@ def load_checkpoint(model_name: str, work: str | Path | None) -> tuple[nn.Module
     best = work / "best.pt"
     if not best.exists():
         raise FileNotFoundError(f"{best} not found: run `markerbench train {model_name}` first (or pass --work)")
-    ck = torch.load(best, map_location="cpu", weights_only=False)
+    ck = read_checkpoint(best)
     return restore(model_name, ck), ck, best
 
 

@@ -37,6 +37,7 @@ from .loss import eq3_loss, heatmap_loss
 from .grow import convs_of, identity_, insert_, parse_grow, set_held
 from .precision import cpu_has_bf16, set_precision
 from .models import LINEAR_XY, HeatmapNet, build, macs, transfer
+from .checkpoints import read_checkpoint
 
 DEFAULT_WORK = Path(".markerbench-cache") / "train"
 # Settings a resumed run must share with the checkpoint (the rest may change, e.g. epochs).
@@ -181,16 +182,40 @@ def transfer_tied(model: torch.nn.Module, ck: dict[str, Any], src: Path, equivar
 
 
 def resolve_init(ref: str, work_root: Path) -> Path:
-    """``--init-from``: a checkpoint file, or a model name (its ``best.pt`` under the work root)."""
+    """``--init-from``: a checkpoint file, or a model name.
+
+    A model name means the checkpoint behind the SHIPPED model (its manifest's
+    ``training.work``/best.pt, so the weights the ONNX file was exported from), else that
+    model's ``best.pt`` under the work root (a model trained here but not shipped).
+    """
     p = Path(ref)
     if p.is_file():
         return p
     if ref in SPECS:
+        shipped = _shipped_checkpoint(ref)
+        if shipped is not None:
+            return shipped
         cand = work_root / ref / "best.pt"
         if cand.is_file():
             return cand
-        raise FileNotFoundError(f"--init-from {ref}: {cand} not found; train {ref} first")
+        raise FileNotFoundError(f"--init-from {ref}: no shipped checkpoint and {cand} not found; train {ref} first")
     raise FileNotFoundError(f"--init-from {ref}: not a checkpoint file nor a model name")
+
+
+def _shipped_checkpoint(model: str) -> Path | None:
+    import json
+
+    from ..catalog import MODELS_DIR
+
+    manifest = MODELS_DIR / f"{model}.json"
+    if not manifest.is_file():
+        return None
+    work = (json.loads(manifest.read_text()).get("training") or {}).get("work")
+    if not work:
+        return None
+    repo = MODELS_DIR.parents[3]  # models/ -> package -> plugin -> plugins -> repository root
+    cand = repo / work / "best.pt"
+    return cand if cand.is_file() else None
 
 
 class Trainer:
@@ -234,7 +259,7 @@ class Trainer:
         if last.exists() and not cfg.fresh:
             if not cfg.resume:
                 raise FileExistsError(f"{last} exists: pass --resume to continue it, or --fresh to start over")
-            ck = torch.load(last, map_location="cpu", weights_only=False)
+            ck = read_checkpoint(last)
             if cfg.batch_size is None:
                 cfg.batch_size = ck["config"].get("batch_size", LEGACY_BATCH_SIZE)
             if cfg.val_n is None:
@@ -256,7 +281,7 @@ class Trainer:
                 self.state.finished = None  # more epochs were asked for
         elif cfg.init_from:
             src = resolve_init(cfg.init_from, self.work.parent)
-            ck = torch.load(src, map_location="cpu", weights_only=False)
+            ck = read_checkpoint(src)
             if cfg.equivariant or ck.get("config", {}).get("equivariant"):
                 copied = transfer_tied(self.model, ck, src, cfg.equivariant)
             else:
