@@ -1,12 +1,12 @@
 #!/usr/bin/env python
-"""Derive the reference points of the real datasets in datasets/real/ from the upstream data.
+"""Derive the reference points of the real datasets in markerbench/data/real/ from the upstream data.
 
     python benchmarks/derive_real_references.py [SRC] [--out DIR] [--check]
 
 SRC (default /work/shared/datasets/real) holds the upstream folders, each with its
 SOURCE.md. Without --check the script copies the images (unchanged bytes) and writes,
 per dataset, annotations.csv (``file,x,y,id``), dataset.json and SOURCE.md (the upstream
-SOURCE.md plus a section on what was derived here), then datasets/real/README.md.
+SOURCE.md plus a section on what was derived here), then markerbench/data/real/README.md.
 With --check it writes nothing: it recomputes every reference and verifies that the
 committed annotations.csv files are reproduced (same files and ids, coordinates within
 1e-4 px) and that the committed images are byte-identical to the upstream ones; exit 1
@@ -866,7 +866,7 @@ def check_dataset(ds: dict, out: Path) -> list[str]:
 def derived_section(ds: dict) -> str:
     m = ds["meta"]; ref = m["reference"]
     n_img = len(ds["files"]); n_pts = len(ds["rows"])
-    lines = ["", "---", "", f"## Derived in markerbench: `{m['name']}` (datasets/real/{ds['dir']}/)", "",
+    lines = ["", "---", "", f"## Derived in markerbench: `{m['name']}` (markerbench/data/real/{ds['dir']}/)", "",
              f"{m['description']}.", "",
              f"- **Files copied** (unchanged bytes): {', '.join(ds['files'] + ds.get('extra_files', []))}.",
              f"- **annotations.csv**: {n_pts} points over {n_img} images, `file,x,y,id`, OpenCV pixel-centre "
@@ -959,7 +959,7 @@ def write_readme(dsets: list[dict], out: Path) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("src", nargs="?", default=str(DEFAULT_SRC), help="upstream real-data folder")
-    ap.add_argument("--out", default=str(ROOT / "datasets" / "real"), help="where the datasets live")
+    ap.add_argument("--out", default=str(ROOT / "markerbench" / "data" / "real"), help="where the datasets live")
     ap.add_argument("--check", action="store_true", help="verify the committed CSVs and images; write nothing")
     args = ap.parse_args(argv)
     src, out = Path(args.src), Path(args.out)

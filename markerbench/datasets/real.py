@@ -28,9 +28,16 @@ def real_dataset_classes(root: Path | None = None) -> list[type]:
     if root is None:
         from markerbench.paths import data_dir
 
+        # Without the data folder the real datasets cannot register: say so (`list` shows the
+        # rest), rather than leave them out silently.
         try:
             root = data_dir() / "real"
-        except DatasetError:
+        except DatasetError as exc:
+            warnings.warn(f"{exc}; the real datasets are not registered", stacklevel=2)
+            return []
+        if not root.is_dir():
+            warnings.warn(f"the markerbench data folder has no real/ ({root} is missing); the real datasets "
+                          "are not registered", stacklevel=2)
             return []
     if not root.is_dir():
         return []
@@ -97,3 +104,13 @@ def _with_defaults(options: dict[str, Option], defaults: dict[str, Any], where: 
 @hookimpl
 def register_datasets() -> list[type]:
     return [FolderDataset, VideoDataset, *real_dataset_classes()]
+
+
+def __getattr__(name: str) -> type:
+    """``Real_<name>`` classes are made when the registry loads; a fresh process (an isolated
+    detector's worker unpickling a dataset) builds them on first use, so they pickle by name."""
+    if name.startswith("Real_"):
+        for cls in real_dataset_classes():
+            if cls.__name__ == name:
+                return cls
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
