@@ -20,13 +20,16 @@ from markerbench.errors import UsageError
 from markerbench.scoring.metrics import DEFAULT_RADIUS_PX
 from markerbench.scoring.score import score_frames, score_patch
 from markerbench.plugins import PluginWarning, Registry, get_registry
-from markerbench.running.predictions import cache_name, frame_cache_name, read_chunks, read_frame_cache
+from markerbench.io import RunFolder, aborts_unfinished_folders
+from markerbench.running.predictions import (cache_name, cache_path, check_cache, frame_cache_name, read_chunks,
+                                             read_frame_cache, seal_caches)
 from markerbench.scoring import coverage, fairness
-from markerbench.results import Results, ensure_writable
+from markerbench.results import SCHEMA, Results, kept_entries, new_run_id, present
 from markerbench.workflows.tuning import with_tuned
 from markerbench.running.variants import row_key
 from markerbench.running.frame_runner import evaluate_frames
-from markerbench.running.runner import TIMING_WHERE, RunSettings, evaluate
+from markerbench.running.isolation import DEFAULT_MEMORY_LIMIT_MIB, Isolation, WorkerPool
+from markerbench.running.runner import TIMING_WHERE, RunSettings, evaluate, keep_finished
 from markerbench.running.throughput import DEFAULT_ROUNDS, TIMING_MODES, choose_baseline, time_rows
 
 DEFAULT_DATASET = "synthetic-easy"
@@ -158,6 +161,7 @@ def _progress_factory(enabled: bool | None):
     return make
 
 
+@aborts_unfinished_folders  # a run that raises drops its staging folder and frees the lock
 def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = DEFAULT_DATASET, split: str = "test",
         n: int | None = None, tune_n: int | None = None, seed: int | None = None, out: str | Path | None = None,
         threads: int | None = None, fps: bool = True, radius: float = DEFAULT_RADIUS_PX,
@@ -167,7 +171,8 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         options_file: str | Path | Mapping[str, Any] | None = None, tuned_only: bool = False,
         bootstrap: int = 1000, bootstrap_seed: int = 0,
         dataset_options: Mapping[str, Any] | None = None, timing: str = "interleaved",
-        baseline: str | None = None) -> Results:
+        baseline: str | None = None, in_process: bool = False, time_limit: float | None = None,
+        memory_limit: int | None = DEFAULT_MEMORY_LIMIT_MIB) -> Results:
     """Run detectors on a dataset split and return the results (written to ``out`` if given).
 
     Args:
@@ -196,6 +201,14 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         baseline: the detector those ratios are taken against (default: corner-subpix when
             it runs, else the first detector).
         repeats: interleaved rounds (default 11) or sequential repeats (default 5).
+        in_process: run the detectors in this process (debugging). By default each detector
+            runs in its own worker process, where hanging, leaking, raising anything (a panic,
+            SystemExit), exiting or crashing fails only its row.
+        time_limit: seconds one pass of one detector may take (None: 120 s + 20 ms per sample,
+            5 s per frame); memory_limit: MiB of resident memory its worker may use (None: no cap).
+
+    Ctrl-C stops the detector that is running; the rows finished so far are kept (and written),
+    the others have status "interrupted" (``markerbench run`` then exits 130).
     """
     registry = registry or get_registry()
     for name, value in (("n", n), ("tune_n", tune_n), ("timing_n", timing_n), ("repeats", repeats),
@@ -230,9 +243,9 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
             baseline = None  # nothing is timed, so no ratio has a baseline
     if repeats is None:
         repeats = DEFAULT_ROUNDS if timing == "interleaved" else DEFAULT_REPEATS
-    out_path = Path(out) if out is not None else None
-    if out_path is not None:
-        ensure_writable(out_path)
+    # Written into a fresh staging folder beside ``out`` and swapped in when complete (io.RunFolder):
+    # never a mix of two runs, nothing stale, one run per folder at a time.
+    folder = RunFolder(out) if out is not None else None
     import cv2
 
     if threads is not None:
@@ -248,36 +261,59 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
     accuracy = replace(settings, fps=settings.fps and ds.mode == "frame")
     # Without ``out`` the predictions still go to a scratch folder, so intervals, comparisons and the
     # coverage fields are the same whether or not the run is written.
-    scratch = tempfile.TemporaryDirectory(prefix="markerbench-run-") if out_path is None else None
-    work_dir = out_path if out_path is not None else Path(scratch.name)
+    scratch = tempfile.TemporaryDirectory(prefix="markerbench-run-") if folder is None else None
+    work_dir = folder.path if folder is not None else Path(scratch.name)
     pred_dir = work_dir / "predictions"
     make_bar = _progress_factory(progress)
     from markerbench.running.executors import make_executor, run_sharded
 
     ex = make_executor(executor, address)
+    isolation = Isolation(enabled=not in_process, time_limit=time_limit, memory_limit=memory_limit)
+    # Instances the caller built travel pickled (their state may be more than their options);
+    # the ones built here from names are rebuilt in their workers from class and options.
+    handed_in = [d for d in detectors if isinstance(d, Detector)] if isinstance(detectors, (list, tuple)) else []
+    pool = WorkerPool(isolation, pickled=handed_in)
+    timed_here = settings.fps and ds.mode == "patch"  # frame rows are timed inside evaluate_frames
+    rows: list[dict[str, Any]] = []
+    errors: dict[str, np.ndarray] = {}
     try:
-        if ex.name == "local":
-            rows, errors = [], {}
-            for det in dets:
-                if ds.mode == "frame":
-                    row, err = evaluate_frames(det, _plugin_of(registry, det), ds, accuracy, make_bar, pred_dir)
-                else:
-                    row, err = evaluate(det, _plugin_of(registry, det), ds, accuracy, pred_dir, make_bar)
-                rows.append(row)
-                errors[f"{row_key(row)}|{ds.name}"] = err
-        elif ds.mode == "frame":
-            raise UsageError(f"dataset {ds.name!r} is a frame-mode dataset; executors shard patch datasets only "
-                             "(run it locally)")
-        else:
-            rows, errors = run_sharded(ex, dets, [_plugin_of(registry, det) for det in dets], ds, accuracy,
-                                       pred_dir, make_bar)
-        if settings.fps and ds.mode == "patch":
-            time_rows(dets, rows, ds, settings, make_bar)
-        where = ex.describe()
+        try:
+            if ex.name == "local":
+                for det in dets:
+                    if ds.mode == "frame":
+                        row, err = evaluate_frames(det, _plugin_of(registry, det), ds, accuracy, make_bar, pred_dir,
+                                                   workers=pool)
+                    else:
+                        row, err = evaluate(det, _plugin_of(registry, det), ds, accuracy, pred_dir, make_bar,
+                                            workers=pool)
+                    rows.append(row)
+                    errors[f"{row_key(row)}|{ds.name}"] = err
+                    if not timed_here:
+                        pool.release(det)  # no timing phase follows: its worker is done
+            elif ds.mode == "frame":
+                raise UsageError(f"dataset {ds.name!r} is a frame-mode dataset; executors shard patch datasets only "
+                                 "(run it locally)")
+            else:
+                rows, errors = run_sharded(ex, dets, [_plugin_of(registry, det) for det in dets], ds, accuracy,
+                                           pred_dir, make_bar)
+            if timed_here:
+                time_rows(dets, rows, ds, settings, make_bar, workers=pool)
+        except KeyboardInterrupt:
+            # Ctrl-C: the current worker is already stopped; keep what is complete and write it.
+            keep_finished(rows, errors, dets, [_plugin_of(registry, d) for d in dets], ds, settings, timed_here)
+            print("markerbench: interrupted; writing the rows finished so far", file=sys.stderr)
+        where = isolation.describe() if pool.enabled and ex.name == "local" else ex.describe()
     finally:
+        pool.close()
         if ex is not executor:
             ex.close()
+    # Every cache now on disk is this run's: stamp them with its id, so `markerbench report`
+    # can tell them from caches of any other run.
+    run_id = new_run_id()
+    seal_caches(pred_dir, run_id)
     doc = {
+        "schema": SCHEMA,
+        "run_id": run_id,
         "markerbench_version": __version__,
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "environment": environment.collect(threads, _plugin_list(registry), registry.pm),
@@ -302,12 +338,17 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         doc["coverage"]["skipped"] = "frame mode: common-subset RMSE and efficiency are computed for patch runs"
         doc["protocol"].update(fairness.extra_protocol_notes(doc))
     else:
-        fairness.finish(doc, work_dir, ds, bootstrap, bootstrap_seed)  # intervals, coverage, error analysis, notes
+        fairness.finish(doc, work_dir, ds, bootstrap, bootstrap_seed,  # intervals, coverage, error analysis, notes
+                        progress=fairness.stderr_progress(progress))
     if scratch is not None:
         scratch.cleanup()
     results = Results(doc, errors)
-    if out_path is not None:
-        results.write(out_path)
+    if folder is not None:
+        # Stored first, then presented from what was stored, then swapped in: a failure anywhere
+        # leaves the previous folder as it was.
+        results.save(folder.path)
+        present(folder.path)
+        folder.commit()
     return results
 
 
@@ -344,50 +385,84 @@ def _plugin_of(registry: Registry, det: Detector) -> dict[str, str]:
     return {"name": module, "version": str(getattr(sys.modules.get(module), "__version__", "unknown"))}
 
 
-def _rescore_frames(out: Path, row: dict[str, Any], radius: float) -> np.ndarray:
-    """Rescore a frame row from its cached detections and truth (both splits); returns its error sample."""
-    paths = [out / "predictions" / frame_cache_name(row_key(row), row["dataset"], split)
+def _rescore_frames(root: Path, row: dict[str, Any], radius: float) -> np.ndarray:
+    """Rescore a frame row from its (checked) cached detections and truth, both splits; returns its error sample."""
+    paths = [cache_path(root / "predictions", frame_cache_name(row_key(row), row["dataset"], split))
              for split in ("tune", row["split"])]
-    for p in paths:
-        if not p.exists():
-            raise UsageError(f"{p}: predictions cache missing; rerun `markerbench run` with --out {out}")
     scored = score_frames(read_frame_cache(paths[0]), read_frame_cache(paths[1]), radius)
     row.update(scored.row_fields())
     row["radius_px"] = radius
     return scored.errors_sample()
 
 
+def _row_caches(row: Mapping[str, Any], config: Mapping[str, Any]) -> list[tuple[str, int]]:
+    """(cache file name, samples it must hold) for each cache an ok row is rescored from."""
+    key, dataset, split = row_key(row), str(row["dataset"]), str(row["split"])
+    n, tune_n = config.get("n"), row.get("tune_n") or config.get("tune_n")
+    if row.get("mode") == "frame":
+        return [(frame_cache_name(key, dataset, "tune"), tune_n), (frame_cache_name(key, dataset, split), n)]
+    tune = [] if row.get("constant_score") else [(cache_name(key, dataset, "tune"), tune_n)]
+    return tune + [(cache_name(key, dataset, split), n)]
+
+
+def check_run_caches(out: Path, doc: Mapping[str, Any]) -> None:
+    """Refuse (UsageError naming the file) any cache an ok row needs that is missing, damaged, truncated,
+    of another run, or of another sample count than results.json says, or whose path leaves ``out``."""
+    pred_dir = out / "predictions"
+    if pred_dir.is_symlink() or (pred_dir.exists() and not pred_dir.is_dir()):
+        raise UsageError(f"{pred_dir}: refused: not a folder inside the run folder")
+    rerun = f"rerun `markerbench run` with --out {out}"
+    config = doc.get("config") or {}
+    for row in doc.get("results") or []:
+        if row.get("status") != "ok":
+            continue
+        for name, n in _row_caches(row, config):
+            if not isinstance(n, int):
+                raise UsageError(f"{out / 'results.json'}: config has no sample count for {name}; {rerun}")
+            check_cache(cache_path(pred_dir, name), doc.get("run_id"), n, rerun)
+
+
+@aborts_unfinished_folders  # a rescore that raises drops its staging folder and frees the lock
 def rescore(out: str | Path, radius: float | None = None) -> Results:
     """Recompute every metric of a run folder from its predictions cache; no detector runs.
 
     Timing figures are kept from the original results.json. With ``radius`` the
-    matching radius (and so the thresholds) can be changed after the fact.
+    matching radius (and so the thresholds) can be changed after the fact. Every cache is
+    checked first (:func:`check_run_caches`); the folder is rewritten as a whole, through a
+    staging folder that keeps predictions/ and anything else not regenerated, so a failure
+    leaves it as it was.
     """
     out = Path(out)
-    old = Results.load(out)
-    radius = float(radius if radius is not None else old.doc["config"].get("radius_px", DEFAULT_RADIUS_PX))
-    errors: dict[str, np.ndarray] = {}
-    for row in old.rows:
-        if row["status"] != "ok":
-            continue
-        if row.get("mode") == "frame":
-            errors[f"{row_key(row)}|{row['dataset']}"] = _rescore_frames(out, row, radius)
-            continue
-        tune_path = out / "predictions" / cache_name(row_key(row), row["dataset"], "tune")
-        test_path = out / "predictions" / cache_name(row_key(row), row["dataset"], row["split"])
-        position_only = bool(row.get("constant_score"))
-        for p in (test_path,) if position_only else (tune_path, test_path):
-            if not p.exists():
-                raise UsageError(f"{p}: predictions cache missing; rerun `markerbench run` with --out {out}")
-        scored = score_patch(None if position_only else read_chunks(tune_path), read_chunks(test_path), radius,
-                             position_only=position_only)
-        row.update(scored.row_fields())
-        row["radius_px"] = radius
-        errors[f"{row_key(row)}|{row['dataset']}"] = scored.errors_sample()
-    old.doc["config"]["radius_px"] = radius
-    old.doc["protocol"]["matching_radius_px"] = radius
-    boot = old.doc.get("bootstrap") or {}
-    fairness.finish(old.doc, out, None, int(boot.get("resamples") or 0), int(boot.get("seed") or 0))
-    results = Results(old.doc, errors)
-    results.write(out)
+    Results.load(out, errors=False)  # a missing or damaged results.json: one line, before any lock or staging
+    if radius is not None and not (radius > 0 and math.isfinite(radius)):
+        raise UsageError(f"radius must be a positive number of pixels, got {radius}")
+    with RunFolder(out, carry=kept_entries) as folder:
+        old = Results.load(out, errors=False)  # read again under the lock: no run can change it now
+        check_run_caches(out, old.doc)  # (the folder as the user named it, for the messages)
+        root = folder.path  # the staging folder: predictions/ carried over as hard links
+        config = old.doc.get("config") or {}
+        radius = float(radius if radius is not None else config.get("radius_px") or DEFAULT_RADIUS_PX)
+        errors: dict[str, np.ndarray] = {}
+        for row in old.rows:
+            if row["status"] != "ok":
+                continue
+            if row.get("mode") == "frame":
+                errors[f"{row_key(row)}|{row['dataset']}"] = _rescore_frames(root, row, radius)
+                continue
+            paths = [cache_path(root / "predictions", name) for name, _ in _row_caches(row, config)]
+            position_only = bool(row.get("constant_score"))
+            scored = score_patch(None if position_only else read_chunks(paths[0]), read_chunks(paths[-1]), radius,
+                                 position_only=position_only)
+            row.update(scored.row_fields())
+            row["radius_px"] = radius
+            errors[f"{row_key(row)}|{row['dataset']}"] = scored.errors_sample()
+        old.doc.setdefault("config", {})["radius_px"] = radius
+        old.doc.setdefault("protocol", {})["matching_radius_px"] = radius
+        old.doc.pop("error_analysis", None)  # recomputed where the dataset can be rebuilt, never kept stale
+        boot = old.doc.get("bootstrap") or {}
+        fairness.finish(old.doc, root, None, int(boot.get("resamples") or 0), int(boot.get("seed") or 0))
+        results = Results(old.doc, errors)
+        results.save(root)
+        present(root)
+        folder.commit()
     return results

@@ -64,7 +64,9 @@ def test_degraded_results_fail_the_gate(tmp_path, base_dir, capsys, what, text):
 
     new = _edit(base_dir, tmp_path / "new", degrade)
     md = tmp_path / "cmp.md"
-    assert main(["compare", str(base_dir), str(new), "--markdown", str(md)]) == 1
+    # A row in one run only is gated only when asked (by default it is listed).
+    same = ["--require-same-rows"] if what == "missing" else []
+    assert main(["compare", str(base_dir), str(new), "--markdown", str(md), *same]) == 1
     out = capsys.readouterr().out
     assert "REGRESSION" in out and text in out and "FAIL" in out
     assert "FAIL" in md.read_text() and "harris" in md.read_text()
@@ -121,10 +123,12 @@ def test_missing_folder_is_usage_error(tmp_path, base_dir, capsys):
 
 def test_allow_missing(tmp_path, base_dir):
     new = _edit(base_dir, tmp_path / "new", lambda d: d["results"].pop())
-    assert main(["compare", str(base_dir), str(new), "--allow-missing"]) == 0
+    assert main(["compare", str(base_dir), str(new), "--allow-missing"]) == 0  # the former flag, now the default
     res = compare(json.loads((base_dir / "results.json").read_text()),
-                  json.loads((new / "results.json").read_text()), Tolerances(allow_missing=True))
-    assert res.missing and any("missing" in w for w in res.warnings)
+                  json.loads((new / "results.json").read_text()), Tolerances())
+    assert res.missing and res.ok
+    assert not compare(json.loads((base_dir / "results.json").read_text()),
+                       json.loads((new / "results.json").read_text()), Tolerances(require_same_rows=True)).ok
 
 
 def _halve_ratio(row):

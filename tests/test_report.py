@@ -122,7 +122,9 @@ def test_html_is_self_contained(tmp_path, results, errors):
     write_reports(tmp_path, results, errors)
     page = (tmp_path / "report.html").read_text(encoding="utf-8")
     assert page.count("data:image/png;base64,") == 2
-    assert 'src="plots/' not in page and "<link" not in page and "<script" not in page
+    assert 'src="plots/' not in page and "<link" not in page
+    # Only inline script (sorting, contents): nothing loaded or fetched.
+    assert "<script src" not in page and "fetch(" not in page and "XMLHttpRequest" not in page
     assert "Table I layout" in page and "†oracle" in page
     assert "DetectorError: sift returned non-finite coordinates | on sample 17" in page
 

@@ -7,6 +7,7 @@ import json
 import pytest
 
 import markerbench
+from markerbench.running import runner
 from markerbench.commands.cli import main
 from markerbench.errors import UsageError
 
@@ -74,7 +75,7 @@ def test_sharded_runs_are_timed_the_same_way():
     assert res.doc["config"]["executor"] == "local-sharded"
     for r in res.rows:
         assert r["timing_protocol"] == "interleaved, 2 rounds" and r["fps_ratio_baseline"] == "corner-subpix"
-        assert r["fps_batch"] > 0 and r["timing_where"].startswith("in-process")
+        assert r["fps_batch"] > 0 and r["timing_where"] in (runner.WORKER_WHERE, runner.IN_PROCESS_WHERE)
 
 
 def test_cli_prints_the_paired_ratio_column(tmp_path, capsys):

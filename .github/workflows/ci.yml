@@ -39,8 +39,18 @@ jobs:
           python -m pip install --upgrade pip
           pip install -e ".[test]" -e plugins/markerbench-opencv -e "plugins/markerbench-hsmt4ft[train]" -e plugins/markerbench-chess-corners -e plugins/markerbench-apriltag
 
+      - name: Chromium for the report's browser test
+        run: command -v chromium >/dev/null 2>&1 || sudo apt-get install -y -qq chromium || true
+
       - name: Tests
         run: python -m pytest
+
+      - name: Flat memory (1,000,000 vs 10,000 patches, bootstrap and error analysis on)
+        run: python benchmarks/memory_flat.py --small 10000 --big 1000000 --max-ratio 1.25
+
+      - name: Wheels outside the checkout
+        # builds every wheel, installs them in a fresh venv outside the checkout, runs the CLI there
+        run: .ci/wheels
 
       - name: Benchmark on the standard CI-sized sets
         # exit 1 = a detector failed on some dataset; its row is judged by the gate below
@@ -55,7 +65,7 @@ jobs:
       - name: Regression gate against reports/reference
         run: |
           rc=0
-          markerbench compare reports/reference "$REPORT_DIR" --retime --markdown "$REPORT_DIR/compare.md" \
+          markerbench compare reports/reference "$REPORT_DIR" --retime --require-same-rows --markdown "$REPORT_DIR/compare.md" \
             --json "$REPORT_DIR/compare.json" || rc=$?
           if [ -f "$REPORT_DIR/compare.md" ]; then cat "$REPORT_DIR/compare.md" >> "$GITHUB_STEP_SUMMARY"; fi
           exit "$rc"

@@ -9,6 +9,7 @@ from typing import Any
 from markerbench.commands.common import EXIT_FAILED, EXIT_OK, add_command
 from markerbench.errors import PluginLoadError, UsageError
 from markerbench.hookspecs import hookimpl
+from markerbench.running.isolation import add_isolation_arguments, isolation_from_args
 
 
 @hookimpl
@@ -18,11 +19,13 @@ def register_commands(subparsers: Any) -> None:
         subparsers, "check-plugin", help="run the detector contract checks on a detector or a plugin's detectors",
         description="Run the contract checks (coordinate convention, determinism, batch = single, ...) on a "
                     "detector, or on every detector of a plugin given by its distribution name (as pip names it). "
-                    "Exit 0: every check passed; 1: a check failed; 2: unknown name.",
+                    "Each check runs in a worker process: one that hangs, panics, exits or crashes fails with its "
+                    "reason and the others still run. Exit 0: every check passed; 1: a check failed; 2: unknown name.",
         examples=["markerbench check-plugin corner-subpix",
-                  "markerbench check-plugin markerbench-opencv"])
+                  "markerbench check-plugin markerbench-opencv --time-limit 20"])
     p.add_argument("name", metavar="NAME",
                    help="a detector name, or a plugin distribution name such as markerbench-opencv (all its detectors)")
+    add_isolation_arguments(p)
     p.set_defaults(handler=cmd_check_plugin)
 
 
@@ -32,10 +35,12 @@ def cmd_check_plugin(args: argparse.Namespace) -> int:
     from markerbench.testing.checks import run_checks
 
     reg = get_registry()
+    isolation = isolation_from_args(args)
     failed = 0
     for name in detectors_to_check(reg, args.name):
-        for res in run_checks(lambda name=name: reg.build_detector(name)):
-            print(f"{'PASS' if res.passed else 'FAIL'}  {name:<24} {res.name:<22} {res.message}")
+        # The class travels to the worker by name and is built there with its defaults, as build_detector would.
+        for res in run_checks(reg.detector_entry(name).cls, isolation):
+            print(f"{'PASS' if res.passed else 'FAIL'}  {name:<24} {res.name:<22} {res.message}", flush=True)
             failed += not res.passed
     print(f"{failed} failed" if failed else "all checks passed")
     return EXIT_FAILED if failed else EXIT_OK

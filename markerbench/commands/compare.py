@@ -1,8 +1,10 @@
 """``markerbench compare BASE_DIR NEW_DIR``: metric deltas and the regression gate (exit 1).
 
 The logic is in :mod:`markerbench.workflows.compare`. Throughput is gated as a ratio to
-``--baseline``, chosen by the same rule as ``markerbench run`` (applied to BASE's
-detectors), so that a run's own paired ratios are the ones compared.
+``--baseline``: by default the detector BASE's rows were timed against (else the rule of
+``markerbench run`` over BASE's detectors), so that a run's own paired ratios are the
+ones compared. The summary (stdout) says what was gated, throughput included; each
+warning is printed once, on stderr; ``--strict`` makes configuration differences exit 2.
 """
 
 from __future__ import annotations
@@ -29,9 +31,14 @@ def register_commands(subparsers: Any) -> None:
     p = c.add_command(
         subparsers, "compare", help="compare two run folders; exit 1 on a regression past tolerance",
         description="Per detector and dataset, the deltas of every metric between two run folders (each holding "
-                    "results.json). Exit 0: no regression; 1: a regression past tolerance; 2: bad input.",
-        examples=["markerbench compare reports/reference reports/ci --retime --markdown reports/ci/compare.md",
-                  "markerbench compare reports/before reports/after --rmse-rel 0.05 --baseline harris"])
+                    "results.json); rows present in both runs are gated, rows in one run only are listed. "
+                    "Differences of configuration (n, seeds, radius, dataset versions and options, detector options, "
+                    "markerbench and plugin versions) and of environment are warnings. Exit 0: no regression; "
+                    "1: a regression past tolerance; 2: bad input, or with --strict configurations that differ.",
+        examples=["markerbench compare reports/reference reports/quick",
+                  "markerbench compare reports/reference reports/ci --retime --require-same-rows "
+                  "--markdown reports/ci/compare.md",
+                  "markerbench compare reports/before reports/after --strict --rmse-rel 0.05 --baseline harris"])
     p.add_argument("base_dir", type=Path, metavar="BASE_DIR", help="the reference run folder (e.g. reports/reference)")
     p.add_argument("new_dir", type=Path, metavar="NEW_DIR", help="the run folder to check")
     p.add_argument("--rmse-rel", type=non_negative_float, default=d.rmse_rel,
@@ -41,10 +48,16 @@ def register_commands(subparsers: Any) -> None:
                    help=f"allowed absolute drop of f1 (default {d.f1_abs:g})")
     p.add_argument("--fps-rel", type=non_negative_float, default=d.fps_rel,
                    help=f"allowed relative drop of fps / fps(baseline detector), same run (default {d.fps_rel:g})")
-    c.add_baseline(p, "the detector throughput is measured against, in BASE's detectors")
+    c.add_baseline(p, "the detector throughput is measured against, among BASE's detectors; unset: the one BASE's "
+                      "rows were timed against, or where they record none, run's rule")
     c.add_deprecated(p, "--baseline-detector", "--baseline", dest="baseline")
-    p.add_argument("--allow-missing", action="store_true",
-                   help="rows of BASE missing from NEW are a warning, not a regression")
+    p.add_argument("--require-same-rows", action="store_true",
+                   help="a row (detector and dataset) in one run only is a regression (default: listed, not gated)")
+    # The former opt-out of gating missing rows, now the default: still accepted.
+    p.add_argument("--allow-missing", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--strict", action="store_true",
+                   help="configuration differences (n, tune_n, seeds, radius, dataset versions and options, detector "
+                        "options, markerbench and plugin versions) are an error (exit 2) instead of warnings")
     p.add_argument("--retime", action="store_true",
                    help="re-time rows whose only regression is throughput (with the baseline, in this process); "
                         "such a regression stands only if the fresh ratio is past tolerance too")
@@ -62,9 +75,14 @@ class _Named(NamedTuple):
 
 
 def default_baseline(doc: Mapping[str, Any]) -> str | None:
-    """``run``'s rule over a results document's detectors, in their order (None: no rows)."""
+    """The detector BASE's paired ratios were timed against, else ``run``'s rule over its detectors
+    in their order (None: no rows)."""
     from markerbench.running.throughput import choose_baseline
+    from markerbench.workflows.compare import measured_baseline
 
+    measured = measured_baseline(doc)
+    if measured is not None:
+        return measured
     rows = doc.get("results") or []
     names = dict.fromkeys(str(r.get("detector")) for r in rows)
     declared = {str(r.get("detector")) for r in rows if r.get("default_baseline")}
@@ -72,7 +90,8 @@ def default_baseline(doc: Mapping[str, Any]) -> str | None:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    """Compare, print the summary, write the optional files; exit 1 on a regression."""
+    """Compare, print the warnings (stderr) and the summary (stdout), write the optional files;
+    exit 1 on a regression, 2 with ``--strict`` when the configurations differ."""
     from markerbench.errors import UsageError
     from markerbench.io import atomic_write_json, atomic_write_text
     from markerbench.results import Results
@@ -84,7 +103,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     base, new = Results.load(args.base_dir), Results.load(args.new_dir)
     baseline = args.baseline or default_baseline(base.doc)
     limits = {"rmse_rel": args.rmse_rel, "f1_abs": args.f1_abs, "fps_rel": args.fps_rel,
-              "allow_missing": args.allow_missing}
+              "require_same_rows": args.require_same_rows and not args.allow_missing}
     tol = Tolerances(**limits, **({"baseline_detector": baseline} if baseline else {}))
     result = compare(base.doc, new.doc, tol)
     if args.retime:
@@ -97,11 +116,19 @@ def cmd_compare(args: argparse.Namespace) -> int:
                 print(f"markerbench compare: re-timing {len(keys)} row(s) whose only regression is throughput: "
                       + ", ".join(f"{k[0]} on {k[1]}" for k in keys), file=sys.stderr)
             confirm_fps(result, retime(new.doc, keys, tol.baseline_detector))
-    print(to_text(result))
+    refused = args.strict and bool(result.config_differences)
+    # Each warning once, on stderr; the summary on stdout carries none of them. Under --strict
+    # the configuration warnings are the error below instead.
     for w in result.warnings:
-        print(f"markerbench compare: warning: {w}", file=sys.stderr)
+        if not (refused and w in result.config_warnings):
+            print(f"markerbench compare: warning: {w}", file=sys.stderr, flush=True)
+    print(to_text(result, warnings=False), flush=True)
     if args.markdown:
         atomic_write_text(args.markdown, to_markdown(result))
     if args.json:
-        atomic_write_json(args.json, result.to_dict())
+        atomic_write_json(args.json, {**result.to_dict(), "strict": bool(args.strict), "refused": refused})
+    if refused:
+        print("markerbench compare: error: --strict: the runs' configurations differ, so their numbers are not "
+              "comparable:\n" + "\n".join(f"  - {d}" for d in result.config_differences), file=sys.stderr)
+        return c.EXIT_USAGE
     return c.EXIT_OK if result.ok else EXIT_REGRESSION

@@ -18,7 +18,9 @@ def register_commands(subparsers: Any) -> None:
         subparsers, "report", help="recompute metrics and reports of a run folder from its predictions cache",
         description="Re-score every row of a `markerbench run` folder from the predictions it cached (no detector "
                     "runs; timing figures are kept) and rewrite its results and reports, optionally with another "
-                    "matching radius.",
+                    "matching radius. Every cache is checked first: one that is missing, truncated, damaged, of "
+                    "another run or of another sample count is refused, naming the file (exit 2); the folder is "
+                    "rewritten as a whole, so a failure leaves it as it was.",
         examples=["markerbench report reports/latest",
                   "markerbench report reports/latest --radius 2"])
     p.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a folder written by `markerbench run`")
@@ -27,9 +29,12 @@ def register_commands(subparsers: Any) -> None:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    """Re-score and print the table; exit 1 if a row failed."""
+    """Re-score and print the table; exit 1 if a row failed (bad input is a UsageError: exit 2)."""
     from markerbench.api import rescore
+    from markerbench.errors import UsageError
 
+    if not args.run_dir.is_dir():
+        raise UsageError(f"{args.run_dir}: no such run folder")
     results = rescore(args.run_dir, radius=args.radius)
     print_results_table(results.rows)
     return EXIT_FAILED if results.failed else EXIT_OK

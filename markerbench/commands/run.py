@@ -11,6 +11,7 @@ from markerbench.commands import common as c
 from markerbench.commands.argtypes import positive_int
 from markerbench.commands.table import print_results_table
 from markerbench.hookspecs import hookimpl
+from markerbench.running.isolation import add_isolation_arguments, isolation_from_args
 
 DEFAULT_OUT = Path("reports/latest")
 
@@ -68,6 +69,7 @@ def register_commands(subparsers: Any) -> None:
     p.add_argument("--robustness-n", type=positive_int, default=None, metavar="N",
                    help="test samples per robustness condition (default 1,000; tune: half of it)")
     c.add_executor_arguments(p)
+    add_isolation_arguments(p)
     p.set_defaults(handler=cmd_run)
 
 
@@ -82,10 +84,12 @@ def cmd_run(args: argparse.Namespace) -> int:
                   options_file=args.options_file, tuned_only=args.tuned_only, bootstrap=max(0, args.bootstrap),
                   bootstrap_seed=args.bootstrap_seed, timing=args.timing, baseline=args.baseline,
                   dataset_options=c.parse_dataset_options(args.dataset_option, args.strict),
-                  command=c.command_line(args))
+                  command=c.command_line(args), **_isolation(args))
     if not args.quiet:
         print_results_table(results.rows)
         print(f"\nWrote {args.out}/results.json, results.csv, report.md, report.html, plots/")
+    if any(r["status"] == "interrupted" for r in results.rows):
+        return 130  # Ctrl-C: the finished rows are written, the rest say "interrupted"
     if args.robustness == "on" or (args.robustness == "auto" and not (getattr(args, "cli_argv", None) or [])[1:]):
         failed = _robustness(args, results)
         if failed:
@@ -93,6 +97,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     for r in results.failed:
         print(f"markerbench: detector {r['detector']} failed: {r['error']}", file=sys.stderr)
     return c.EXIT_FAILED if results.failed else c.EXIT_OK
+
+
+def _isolation(args: argparse.Namespace) -> dict[str, Any]:
+    """``api.run``'s isolation keywords from ``--in-process``, ``--time-limit`` and ``--memory-limit``."""
+    iso = isolation_from_args(args)
+    return {"in_process": not iso.enabled, "time_limit": iso.time_limit, "memory_limit": iso.memory_limit}
 
 
 def _robustness(args: argparse.Namespace, results: Any) -> bool:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +20,8 @@ def register_commands(subparsers: Any) -> None:
         subparsers, "track", help="track markers over a video or a frame dataset (ROI tracking, PnP pose, MOT metrics)",
         description="Track every marker over the frames of SOURCE (a frame dataset such as store-separation, "
                     "video:PATH / folder:PATH, or a video file) with each detector; write tracks and pose CSVs, "
-                    "tracking.json/.md, trajectory plots and an annotated GIF to --out.",
+                    "tracking.json/.md, trajectory plots and an annotated GIF to --out; print one summary line per "
+                    "detector (recall, precision, RMSE, MOTA, IDF1, MOTP, frames/s).",
         examples=["markerbench track store-separation --detectors hsmt4ft-frame,shi-tomasi-subpix",
                   "markerbench track clip.mp4 --detectors aruco-subpix -O aruco-subpix.dictionary=DICT_APRILTAG_16h5",
                   "markerbench track video:flight.mp4 --detectors charuco -O charuco.squares_x=8 --max-markers 20"])
@@ -53,8 +53,8 @@ def register_commands(subparsers: Any) -> None:
 
 
 def cmd_track(args: argparse.Namespace) -> int:
-    """Track, print tracking.md to stdout and say what was written on stderr."""
-    from markerbench.workflows.tracking.outputs import markdown
+    """Track, print one summary line per detector and say where the full report was written."""
+    from markerbench.commands.table import print_tracking_table
     from markerbench.workflows.tracking.run import track
 
     doc = track(args.detectors, args.source, options=c.parse_options(args.option), out=args.out, split=args.split,
@@ -62,6 +62,7 @@ def cmd_track(args: argparse.Namespace) -> int:
                 threshold=args.threshold, max_markers=args.max_markers, rescan_every=args.rescan_every,
                 compare_frames=args.compare_frames, threads=args.threads, gif_frames=args.gif_frames,
                 progress=False if args.quiet else None, seed=args.seed)
-    sys.stdout.write(markdown(doc))
-    print(f"wrote {args.out}/tracking.json, tracking.md and the per-detector CSVs", file=sys.stderr)
+    # The whole report (every metric, pose errors, settings) is in tracking.md; the terminal gets the summary.
+    print_tracking_table(doc["results"])
+    print(f"\nWrote {args.out}/tracking.md (every metric), tracking.json and the per-detector CSVs")
     return c.EXIT_OK

@@ -7,16 +7,17 @@ Presentation only: the numbers come from results.json (``*_ci``, ``comparisons``
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-import matplotlib.style
 import numpy as np
-from matplotlib import rc_context
 from matplotlib.figure import Figure
 
 from markerbench.reporting import fmt
-from markerbench.reporting.plots import Plot, _colours, _render
+from markerbench.reporting.plots import (Plot, coincidence_note, coincident_lines, figure, legend_outside, line_kw,
+                                         log_scale, note_below, render_png, run_styles, spread, styled)
+from markerbench.reporting.style import CONTEXT, MARKERS, PALETTE, Group, Style
 from markerbench.reporting.tables import Cell, Table, detector_label, is_ok, result_rows, row_classes
 
 CI_NOTE = ("Brackets: 95 % bootstrap interval (test samples resampled, stratified by class; thresholds and options "
@@ -135,6 +136,97 @@ def comparisons_table(results: Mapping[str, Any]) -> Table:
     return t
 
 
+COMPARED_METRICS = (("rmse_px", "RMSE px (Euclid.)", fmt.rmse), ("f1", "F1", fmt.ratio))
+SUMMARY_NOTE = ("Each row against the best row of its dataset and against the baseline: Δ = this row − the "
+                "other, with the paired-bootstrap 95 % interval; better / worse only where the interval "
+                "excludes 0. The full matrix of every pair is below.")
+
+
+def _verdict_for(c: Mapping[str, Any], key: str) -> str:
+    """The verdict of comparison ``c`` from the side of the row ``key``."""
+    v = c.get("verdict")
+    if v == "A better":
+        return "better" if c.get("a_key") == key else "worse"
+    if v == "B better":
+        return "better" if c.get("b_key") == key else "worse"
+    return str(v or "inside the noise")
+
+
+def _versus(results: Mapping[str, Any], metric: str, key: str, other: str | None, dataset: Any) -> Cell:
+    if other is None:
+        return Cell(fmt.DASH)
+    if other == key:
+        return Cell("(itself)")
+    for c in results.get("comparisons") or []:
+        # Comparisons written before they named their dataset match any.
+        if c.get("metric") == metric and c.get("dataset") in (None, dataset) \
+                and {c.get("a_key"), c.get("b_key")} == {key, other}:
+            sign = 1.0 if c.get("a_key") == key else -1.0
+            lo, hi = sorted((sign * c["ci"][0], sign * c["ci"][1]))
+            verdict = _verdict_for(c, key)
+            return Cell(f"{sign * c['delta'] + 0.0:+.4f} [{lo + 0.0:+.4f}, {hi + 0.0:+.4f}] {verdict}",
+                        bold=verdict == "better")
+    return Cell(fmt.DASH)
+
+
+def _compared_rows(results: Mapping[str, Any]) -> list[Mapping[str, Any]]:
+    from markerbench.running.variants import row_key
+
+    keys = {(c.get("dataset"), k) for c in results.get("comparisons") or [] for k in (c.get("a_key"), c.get("b_key"))}
+    return [r for r in result_rows(results) if is_ok(r)
+            and ((r.get("dataset"), row_key(r)) in keys or (None, row_key(r)) in keys)]
+
+
+def best_keys(results: Mapping[str, Any], metric: str) -> dict[Any, str]:
+    """dataset -> the key of the best compared row on ``metric`` (no oracles; no low-recall rows on errors)."""
+    from markerbench.running.variants import row_key
+
+    better = next((c.get("better") for c in results.get("comparisons") or [] if c.get("metric") == metric), None)
+    out: dict[Any, tuple[float, str]] = {}
+    for r in _compared_rows(results):
+        x = fmt.number(r.get(metric))
+        if x is None or r.get("oracle") or (metric.startswith("rmse") and r.get("low_recall")):
+            continue
+        score = x if better == "lower" else -x
+        ds = r.get("dataset")
+        if ds not in out or score < out[ds][0]:
+            out[ds] = (score, row_key(r))
+    return {ds: k for ds, (_, k) in out.items()}
+
+
+def comparisons_summary(results: Mapping[str, Any]) -> Table:
+    """Per row: each compared metric's value, Δ against the best row and against the baseline."""
+    from markerbench.running.variants import row_key
+
+    rows = _compared_rows(results)
+    metrics = [m for m in COMPARED_METRICS if any(c.get("metric") == m[0] for c in results.get("comparisons") or [])]
+    base = (results.get("config") or {}).get("baseline_detector")
+    base = base if any(row_key(r) == base for r in rows) else None
+    multi = len({r.get("dataset") for r in rows}) > 1
+    cols = ["Detector"] + (["Dataset"] if multi else [])
+    for _, header, _ in metrics:
+        cols += [header, "Δ vs best [95 % CI]"] + ([f"Δ vs {base} [95 % CI]"] if base else [])
+    t = Table(columns=cols, align=["l"] * (1 + multi) + ["r"] * (len(cols) - 1 - multi),
+              col_classes=[""] * len(cols), notes=[SUMMARY_NOTE])
+    best = {m: best_keys(results, m) for m, _, _ in metrics}
+    for r in rows:
+        key, ds = row_key(r), r.get("dataset")
+        cells = [Cell(detector_label(r))] + ([Cell(str(ds))] if multi else [])
+        for m, _, f in metrics:
+            cells.append(Cell(f(r.get(m)), bold=best[m].get(ds) == key))
+            cells.append(_versus(results, m, key, best[m].get(ds), ds))
+            if base:
+                cells.append(_versus(results, m, key, base, ds))
+        t.rows.append(cells)
+        t.row_classes.append(row_classes(r))
+    by_key = {(r.get("dataset"), row_key(r)): detector_label(r) for r in rows}
+    for m, header, _ in metrics:
+        names = [f"{by_key.get((ds, k), k)}" + (f" ({ds})" if multi else "") for ds, k in best[m].items()]
+        if names:
+            t.notes.append(f"Best {header} (bold): {', '.join(names)}.")
+    return t
+
+
 def paper_differences(results: Mapping[str, Any]) -> list[str]:
     diffs = (results.get("protocol") or {}).get("paper_differences")
     return [str(d) for d in diffs] if isinstance(diffs, list) else []
@@ -157,7 +249,7 @@ def analysis_plots(out_dir: str | Path, results: Mapping[str, Any]) -> list[Plot
     note = summary.get("note") or f"all {summary.get('n_analysed', 0):,} samples analysed"
     plots = []
     for name, var in (summary.get("variables") or {}).items():
-        plots.append(_error_vs(name, var, rows, arrays, note))
+        plots.append(_error_vs(name, var, rows, arrays, note, results))
     for r in rows:
         plots.append(_bias_map(r, arrays, summary.get("phase_bins", 8)))
     for r in rows:
@@ -169,46 +261,110 @@ def _safe(key: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in key.replace("@", "_"))
 
 
-def _error_vs(name: str, var: Mapping[str, Any], rows: Sequence[Mapping[str, Any]], arrays: Mapping[str, np.ndarray],
-              note: str) -> Plot:
+#: Axis label of each analysed variable, with its unit (the analysis names how each is computed).
+VARIABLE_AXES = {
+    "scale": "marker scale: geometric-mean semi-axis (px)",
+    "rotation": "rotation of the quadrant lines (deg)",
+    "contrast": "contrast: bright minus dark (grey levels)",
+    "blur": "blur radius (px)",
+    "noise": "noise amplitude (grey levels)",
+}
+
+
+def variable_axis(name: str, var: Mapping[str, Any]) -> str:
+    """The x-axis label of an analysed variable, with its unit."""
+    return VARIABLE_AXES.get(name) or f"{name} ({var.get('how') or 'as recorded'})"
+
+
+def _error_vs_figure(name: str, var: Mapping[str, Any], rows: Sequence[Mapping[str, Any]],
+                     arrays: Mapping[str, np.ndarray], results: Mapping[str, Any]) -> Figure:
+    """Median (and RMSE) of the true-positive error and recall per bin of ``name``: one row of panels per group."""
+    from matplotlib.lines import Line2D
+
     edges = np.asarray(arrays[f"var_{name}_edges"])
     centres = 0.5 * (edges[:-1] + edges[1:])
-    colours = _colours(len(rows))
-    with rc_context(), matplotlib.style.context("default"):
-        fig = Figure(figsize=(12, 4.6))
-        ax_err, ax_rec = fig.subplots(1, 2)
-        ax_n = ax_rec.twinx()
-        counts = None
-        for r, colour in zip(rows, colours):
-            p = r["prefix"]
-            if f"{p}_bin_{name}_median" not in arrays:
-                continue
-            style = "--" if r.get("oracle") else "-"
-            ax_err.plot(centres, arrays[f"{p}_bin_{name}_median"], style, color=colour, marker="o", ms=3,
-                        label=f"{r['label']} median")
-            ax_err.plot(centres, arrays[f"{p}_bin_{name}_rmse"], ":", color=colour, linewidth=1)
-            cnt = arrays[f"{p}_bin_{name}_count"].astype(float)
-            counts = cnt
-            with np.errstate(invalid="ignore", divide="ignore"):
-                ax_rec.plot(centres, arrays[f"{p}_bin_{name}_tp"] / np.maximum(cnt, 1), style, color=colour,
-                            marker="o", ms=3, label=r["label"])
-        if counts is not None:
-            ax_n.bar(centres, counts, width=np.diff(edges) * 0.9, color="0.85", zorder=0)
-            ax_n.set_ylabel("positives per bin (grey bars)")
-            ax_rec.set_zorder(ax_n.get_zorder() + 1)
-            ax_rec.patch.set_visible(False)
-        ax_err.set(xlabel=f"{name}: {var.get('how')}", ylabel="error of true positives (px)",
-                   title=f"Error vs {name} (solid/dashed: median, dotted: RMSE)")
-        ax_err.set_yscale("log")
-        ax_rec.set(xlabel=f"{name}", ylabel="recall (true positives / positives)", title=f"Recall vs {name}",
-                   ylim=(0, 1.02))
-        for ax in (ax_err, ax_rec):
-            ax.grid(True, alpha=0.3)
-        ax_err.legend(fontsize=7, loc="best")
-        fig.tight_layout()
-        png = _render(fig)
+    styles, groups = run_styles(results)
+    drawn = {r["key"]: r for r in rows if f"{r['prefix']}_bin_{name}_median" in arrays}
+    groups = [g for g in (Group(g.title, tuple(n for n in g.names if n in drawn)) for g in groups) if g.names]
+    fallback = {k: _fallback_style(i) for i, k in enumerate(sorted(drawn))}  # rows the results do not list
+    series = {}
+    for key, r in drawn.items():
+        p = r["prefix"]
+        cnt = arrays[f"{p}_bin_{name}_count"].astype(float)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            recall = arrays[f"{p}_bin_{name}_tp"] / np.maximum(cnt, 1)
+        series[key] = (arrays[f"{p}_bin_{name}_median"], arrays[f"{p}_bin_{name}_rmse"], recall, cnt)
+    axis = variable_axis(name, var)
+    # Recall from 0 would flatten every curve against the top when all are near 1.
+    lows = [float(np.nanmin(v[2])) for v in series.values() if np.isfinite(v[2]).any()]
+    recall_floor = max(0.0, math.floor((min(lows, default=0.0) - 0.02) * 10) / 10)
+    n_rows = max(len(groups), 1)
+    every: list[list[str]] = []
+    with styled():
+        fig = figure(12.0, 1.0 + 1.8 * n_rows)
+        grid = fig.subplots(n_rows + 1, 2, squeeze=False, sharex=True, height_ratios=[0.45] + [1.0] * n_rows)
+        top_n, top_key = grid[0]
+        counts = next(iter(series.values()))[3] if series else np.zeros(centres.size)
+        top_n.bar(centres, counts, width=np.diff(edges) * 0.9, color="0.75")
+        top_n.set_ylabel("positives\nper bin", fontsize=8)
+        top_n.set_title(f"{name}: {len(centres)} quantile bins", fontsize=9)
+        top_key.set_axis_off()
+        kinds = [Line2D([], [], color="0.3", marker="o", ms=3, label="median error (markers)"),
+                 Line2D([], [], color="0.3", linestyle=":", label="RMSE of the errors (dotted)")]
+        if any(r.get("oracle") for r in drawn.values()):
+            kinds.append(Line2D([], [], color="0.3", linestyle="--", label="oracle rows: dashed"))
+        kinds.append(Line2D([], [], color=CONTEXT, linewidth=2, label="grey: the other detectors"))
+        top_key.legend(handles=kinds, loc="center left", fontsize=7, frameon=False, ncols=2)
+        for (ax_err, ax_rec), g in zip(grid[1:], groups):
+            for key, (med, _, rec, _) in series.items():
+                if key not in g.names:
+                    ax_err.plot(centres, med, color=CONTEXT, linewidth=0.7, zorder=1)
+                    ax_rec.plot(centres, rec, color=CONTEXT, linewidth=0.7, zorder=1)
+            # Recall is often 1 in every bin for several detectors: draw such lines apart.
+            clusters = coincident_lines({k: (centres, series[k][2]) for k in g.names})
+            every += clusters
+            shift = spread(clusters)
+            for key in g.names:
+                r = drawn[key]
+                med, rmse, rec, _ = series[key]
+                st = styles.get(key) or fallback[key]
+                dash = "--" if r.get("oracle") else "-"
+                ax_err.plot(centres, med, dash, color=st.colour, marker=st.marker, ms=4, zorder=3)
+                ax_err.plot(centres, rmse, ":", color=st.colour, linewidth=1, zorder=2)
+                ax_rec.plot(centres, rec, color=st.colour, marker=st.marker, ms=4, zorder=3, label=r["label"],
+                            **line_kw(shift.get(key, (0, 1)), dash))
+            log_scale(ax_err, "y")
+            ax_err.set_ylabel("error of true\npositives (px)", fontsize=8)
+            ax_rec.set_ylabel("recall (share of\npositives matched)", fontsize=8)
+            ax_rec.set_ylim(recall_floor, 1.02)
+            if g.title:
+                ax_err.set_title(g.title, fontsize=8, loc="left")
+            for ax in (ax_err, ax_rec):
+                ax.grid(True, alpha=0.25)
+            legend_outside(ax_rec)
+        for ax in grid[-1]:
+            ax.set_xlabel(axis, fontsize=8)  # the x axis is shared: labelled once, under the last row
+        if not groups:
+            grid[1][0].text(0.5, 0.5, "no binned errors", ha="center", va="center", transform=grid[1][0].transAxes)
+        fig.suptitle(f"Error and recall vs {axis}", fontsize=10)
+        note = coincidence_note(every, {k: r["label"] for k, r in drawn.items()})
+        if note:
+            note_below(fig, "Recall: " + note[0].lower() + note[1:])
+    return fig
+
+
+def _fallback_style(i: int) -> Style:
+    return Style(PALETTE[i % len(PALETTE)], MARKERS[i // len(PALETTE) % len(MARKERS)])
+
+
+def _error_vs(name: str, var: Mapping[str, Any], rows: Sequence[Mapping[str, Any]], arrays: Mapping[str, np.ndarray],
+              note: str, results: Mapping[str, Any]) -> Plot:
+    fig = _error_vs_figure(name, var, rows, arrays, results)
+    n_bins = len(arrays[f"var_{name}_edges"]) - 1
     return Plot(f"plots/error_vs_{name}.png", f"Error vs {name}",
-                f"Binned by {var.get('how')} ({len(centres)} quantile bins over the positives); {note}.", png)
+                f"Binned by {var.get('how')} ({n_bins} quantile bins over the positives); left: median "
+                "(markers) and RMSE (dotted) of the true-positive errors, right: recall, one row of panels per "
+                f"detector group; {note}.", render_png(fig))
 
 
 def _bias_map(r: Mapping[str, Any], arrays: Mapping[str, np.ndarray], bins: int) -> Plot:
@@ -224,7 +380,7 @@ def _bias_map(r: Mapping[str, Any], arrays: Mapping[str, np.ndarray], bins: int)
     mdy[count == 0] = np.nan
     lim = float(np.nanmax(np.abs(np.concatenate([mdx.ravel(), mdy.ravel(), [1e-3]]))))
     phase = (np.arange(bins) + 0.5) / bins
-    with rc_context(), matplotlib.style.context("default"):
+    with styled():
         fig = Figure(figsize=(13, 4.0))
         a1, a2, a3 = fig.subplots(1, 3)
         for ax, m, what in ((a1, mdx, "mean dx (pred − true x)"), (a2, mdy, "mean dy (pred − true y)")):
@@ -241,17 +397,17 @@ def _bias_map(r: Mapping[str, Any], arrays: Mapping[str, np.ndarray], bins: int)
         a3.legend(fontsize=7)
         fig.suptitle(f"{r['label']}: bias vs sub-pixel position ({int(count.sum()):,} true positives)", fontsize=10)
         fig.tight_layout()
-        png = _render(fig)
+        png = render_png(fig)
     return Plot(f"plots/bias_map_{_safe(r['key'])}.png", f"Bias map: {r['label']}",
                 "Mean signed error of the true positives against the fractional part of the true position "
                 f"({bins}×{bins} bins). A detector locked to whole pixels follows the dotted sawtooth; an "
-                "unbiased one stays at 0.", png)
+                "unbiased one stays at 0.", png, group="Bias maps")
 
 
 def _failures(r: Mapping[str, Any], arrays: Mapping[str, np.ndarray], results: Mapping[str, Any]) -> Plot:
     p = r["prefix"]
     k = max(len(arrays[f"{p}_pos_index"]), len(arrays[f"{p}_neg_index"]), 1)
-    with rc_context(), matplotlib.style.context("default"):
+    with styled():
         fig = Figure(figsize=(1.6 * k, 3.8))
         axes = np.atleast_2d(fig.subplots(2, k, squeeze=False))
         for row_i, kind in enumerate(("pos", "neg")):
@@ -284,8 +440,9 @@ def _failures(r: Mapping[str, Any], arrays: Mapping[str, np.ndarray], results: M
         axes[1, 0].set_ylabel("false positives", fontsize=8)
         fig.suptitle(f"{r['label']}: worst failures (green + true, red × predicted)", fontsize=9)
         fig.tight_layout()
-        png = _render(fig)
+        png = render_png(fig)
     return Plot(f"plots/failures_{_safe(r['key'])}.png", f"Worst failures: {r['label']}",
                 "Top: the positives with the largest error (misses first: far-off, rejected by the threshold "
                 "(rej.) or no candidate); bottom: the negatives called positive with the highest scores. "
-                "#: sample index in the split; green +: true centre; red ×: top candidate.", png)
+                "#: sample index in the split; green +: true centre; red ×: top candidate.", png,
+                group="Worst failures")

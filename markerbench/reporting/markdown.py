@@ -7,7 +7,7 @@ from typing import Any, Mapping, Sequence
 
 from markerbench.reporting import fmt, summary
 from markerbench.reporting.plots import Plot
-from markerbench.reporting.sections import Block, Bullets, Fenced, Figure, Items, Para, PluginTable, sections
+from markerbench.reporting.sections import Block, Bullets, Collapsed, Fenced, Figure, Items, Para, PluginTable, sections
 from markerbench.reporting.tables import Table
 
 _SPECIAL = re.compile(r"([\\`*_\[\]<>|])")
@@ -91,6 +91,10 @@ def _block(b: Block) -> str:
         p = b.plot
         return "\n".join([f"### {escape(p.title)}\n", f"![{escape(p.title)}]({p.filename})\n",
                           escape(p.caption) + "\n", *(escape(n) + "\n" for n in p.notes)])
+    if isinstance(b, Collapsed):
+        # GitHub-flavoured Markdown renders <details>; other viewers show its content as it is.
+        inner = "\n".join(_block(x) for x in b.blocks)
+        return f"<details><summary>{escape(b.summary)}</summary>\n\n{inner}\n</details>\n"
     if isinstance(b, PluginTable):
         return "| Plugin | Version |\n|---|---|\n" + "".join(f"| {escape(n)} | {escape(v)} |\n" for n, v in b.plugins)
     raise TypeError(f"unknown report block {type(b).__name__}")

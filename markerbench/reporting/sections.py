@@ -55,7 +55,18 @@ class PluginTable:
     plugins: tuple[tuple[str, str], ...]
 
 
-Block = Union[Para, Bullets, Items, Fenced, Figure, PluginTable, Table]
+@dataclass(frozen=True)
+class Collapsed:
+    """Blocks a reader opens on demand (a <details> element): long reference material."""
+
+    summary: str
+    blocks: tuple["Block", ...]
+
+
+Block = Union[Para, Bullets, Items, Fenced, Figure, PluginTable, Table, Collapsed]
+
+#: Reference tables longer than this are folded into a collapsed block.
+FOLD_ROWS = 12
 
 
 @dataclass
@@ -65,6 +76,23 @@ class Section:
     title: str
     level: int = 2
     blocks: list[Block] = field(default_factory=list)
+
+
+def figures(plots: Sequence[Plot]) -> list[Block]:
+    """Each figure in order; a group of per-detector figures (``Plot.group``) folded into one
+    collapsed block where the group's first figure stood."""
+    out: list[Block] = []
+    groups: dict[str, list[Plot]] = {}
+    for p in plots:
+        if not p.group:
+            out.append(Figure(p))
+        elif p.group not in groups:
+            groups[p.group] = [p]
+            out.append(Collapsed(p.group, ()))  # a placeholder, filled below
+        else:
+            groups[p.group].append(p)
+    return [Collapsed(f"{b.summary} ({len(groups[b.summary])} figures)", tuple(Figure(p) for p in groups[b.summary]))
+            if isinstance(b, Collapsed) else b for b in out]
 
 
 def sections(results: Mapping[str, Any], plots: Sequence[Plot], analysis: Sequence[Plot] = ()) -> list[Section]:
@@ -94,17 +122,25 @@ def sections(results: Mapping[str, Any], plots: Sequence[Plot], analysis: Sequen
     if fairness.has_intervals(results):
         out.append(Section("Confidence intervals", 2, [fairness.ci_table(results)]))
     if results.get("comparisons"):
-        out.append(Section("Pairwise comparisons", 2, [fairness.comparisons_table(results)]))
-    out.append(Section("Detectors", 2, [detectors_table(results)]))
-    out.append(Section("Plots", 2, [Figure(p) for p in plots]))
+        full = fairness.comparisons_table(results)
+        out.append(Section("Pairwise comparisons", 2, [
+            fairness.comparisons_summary(results),
+            Collapsed(f"Every pair: {len(full.rows):,} comparisons", (full,))]))
+    dets = detectors_table(results)
+    # A long list is reference material: folded, as the metric definitions are.
+    folded = Collapsed(f"{len(dets.rows)} detectors: plugin, options, description", (dets,))
+    out.append(Section("Detectors", 2, [dets if len(dets.rows) <= FOLD_ROWS else folded]))
+    out.append(Section("Plots", 2, figures(plots)))
     if analysis:
-        out.append(Section("Error analysis", 2, [Figure(p) for p in analysis]))
+        out.append(Section("Error analysis", 2, figures(analysis)))
     out.append(Section("Protocol notes", 2, [Items(tuple(summary.protocol_items(results))) if results.get("protocol")
                                              else Para("No protocol recorded.")]))
     diffs = fairness.paper_differences(results)
     if diffs:
         out.append(Section("Differences from the paper's protocol", 3, [Bullets(tuple(diffs))]))
-    out.append(Section("Metric definitions", 2, [metric_definitions()]))
+    defs = metric_definitions()
+    out.append(Section("Metric definitions", 2, [Collapsed(f"{len(defs.rows)} metrics: name, unit, which way is "
+                                                           "better, definition", (defs,))]))
     env: list[Block] = [Items(tuple(summary.environment_items(results)))]
     plugins = summary.plugin_items(results)
     if plugins:

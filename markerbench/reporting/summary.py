@@ -10,7 +10,8 @@ Item = tuple[str, str, bool]  # (label, value, render value as code)
 
 
 def title(results: Mapping[str, Any]) -> str:
-    names = [str(d.get("name")) for d in _datasets(results) if d.get("name")]
+    """The report's heading: its datasets by title (a folder's dataset.json name), else by name."""
+    names = [str(d.get("title") or d.get("name")) for d in _datasets(results) if d.get("title") or d.get("name")]
     if not names and (results.get("config") or {}).get("dataset"):
         names = [str(results["config"]["dataset"])]
     return "markerbench report" + (f" — {', '.join(names)}" if names else "")

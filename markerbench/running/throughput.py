@@ -14,7 +14,15 @@ process's other threads are idle (ONNX Runtime's intra-op pool spins after each 
 works untimed for ``SETTLE_S``: without that the detector timed after a CNN lost 2-3x on
 this machine. ``fps_single``/``fps_batch`` are the medians over rounds of
 the absolute figures (same definitions as the standard pass: after one warm-up, median of
-repeats, thread count recorded), measured in this process (``runner.TIMING_WHERE``).
+repeats, thread count recorded).
+
+With isolation (the default) each detector is timed in its own long-lived worker process:
+the timing images are sent to every worker once, and each round the supervisor asks one
+worker after another for "settle, time single calls, time batches, wait until quiet"
+(the wait at the end replaces the next detector's view of this one's spinning threads,
+which a separate process cannot see). Every timed call, in a worker or in-process, gets
+a fresh copy of the images, made outside the timed region, so a detector that writes into
+its input changes nothing for the next call or the next detector.
 """
 
 from __future__ import annotations
@@ -27,8 +35,11 @@ import numpy as np
 from markerbench.dataset import Dataset
 from markerbench.detector import Detector
 from markerbench.errors import UsageError
-from markerbench.running.runner import (TIMING_WHERE, ProgressFactory, RunSettings, _no_progress, add_timing, call_detector,
-                     effective_gflops, fail_row, oracle_hints, timed_calls)
+from markerbench.errors import DatasetError
+from markerbench.running.isolation import TIMING_POLL_S, Worker, WorkerPool, worker_detector, worker_state
+from markerbench.running.runner import (WORKER_WHERE, ProgressFactory, RunSettings, _no_progress, add_timing,
+                                        call_detector, effective_gflops, fail_row, interrupt_row, oracle_hints,
+                                        own_copy, timed_calls, timing_where)
 
 DEFAULT_ROUNDS = 11
 #: How ``markerbench run`` times patch detectors: in interleaved rounds (the default, this
@@ -40,19 +51,63 @@ TIMING_MODES = ("interleaved", "sequential")
 SETTLE_S = 0.05
 
 
-def _calls(det: Detector, images: np.ndarray, hints: np.ndarray | None, bs: int) -> tuple[Callable[[], None], ...]:
-    single, batched = timed_calls(det, images, hints, bs)
+class DetectorTimer:
+    """One detector's part of every round, in the process it runs in (its worker, or this one).
 
-    def settle() -> None:  # untimed: wait for other threads to go idle, then own work for SETTLE_S
+    Built with one warm-up of each workload; :meth:`round` settles (waits for idle threads,
+    then works untimed for ``SETTLE_S``), times the single calls and the batches, each on a
+    fresh copy of the images, and waits until this process's threads are quiet again.
+    """
+
+    def __init__(self, det: Detector, images: np.ndarray, hints: np.ndarray | None, bs: int) -> None:
+        self.det, self.images, self.hints, self.bs = det, images, hints, bs
+        for which in (0, 1):  # warm-up
+            self._time(which)
+
+    def _time(self, which: int) -> float:
+        fn = timed_calls(self.det, own_copy(self.images), self.hints, self.bs)[which]  # copy made before timing
+        return _rate(fn, len(self.images))
+
+    def _settle(self) -> None:  # untimed: wait for other threads to go idle, then own work for SETTLE_S
         _quiet()
-        k = max(1, len(images) // 8)
+        k = max(1, len(self.images) // 8)
+        hints = None if self.hints is None else self.hints[:k]
         t0 = time.perf_counter()
         while True:
-            call_detector(det, images[:k], None if hints is None else hints[:k])
+            call_detector(self.det, own_copy(self.images[:k]), hints)
             if time.perf_counter() - t0 >= SETTLE_S:
                 break
 
-    return single, batched, settle
+    def round(self) -> tuple[float, float]:
+        """(single-call rate, batch rate) of one round, images/s."""
+        self._settle()
+        rates = (self._time(0), self._time(1))
+        _quiet()  # the next detector may run in another process, which cannot see these threads spin
+        return rates
+
+
+def _timer_setup_task(images: np.ndarray, hints: np.ndarray | None, bs: int) -> None:
+    """In the worker: keep the timing images (sent once) and warm its detector up."""
+    worker_state()["timer"] = DetectorTimer(worker_detector(), images, hints, bs)
+
+
+def _timer_round_task() -> tuple[float, float]:
+    """In the worker: its detector's part of one round."""
+    return worker_state()["timer"].round()
+
+
+class _WorkerTimer:
+    """A DetectorTimer living in the detector's worker process; each call under the time budget."""
+
+    def __init__(self, worker: Worker, pool: WorkerPool, images: np.ndarray, hints: np.ndarray | None,
+                 bs: int) -> None:
+        self.worker = worker
+        # A round times every image twice, after the settle: budget it as twice the images.
+        self.budget = pool.isolation.budget(samples=2 * len(images))
+        worker.call(_timer_setup_task, images, hints, bs, budget=self.budget, what="timing warm-up")
+
+    def round(self) -> tuple[float, float]:
+        return self.worker.call(_timer_round_task, budget=self.budget, what="timing round", poll_s=TIMING_POLL_S)
 
 
 def _quiet(window: float = 0.02, max_wait: float = 1.0) -> bool:
@@ -79,44 +134,68 @@ def _rate(fn: Callable[[], None], n: int) -> float:
 
 def interleaved_timing(dets: Sequence[Detector], rows: Sequence[dict[str, Any]], dataset: Dataset,
                        settings: RunSettings, baseline: str, rounds: int = DEFAULT_ROUNDS,
-                       progress: ProgressFactory | None = None) -> None:
+                       progress: ProgressFactory | None = None, workers: WorkerPool | None = None) -> None:
     """Time every ok row's detector in interleaved rounds; add fps and fps-ratio keys to the rows.
 
-    ``progress(total, desc)``: a bar advanced once per detector per round (``api.run``'s)."""
+    ``progress(total, desc)``: a bar advanced once per detector per round (``api.run``'s).
+    ``workers``: the run's worker processes (each detector timed in its own; without it, a
+    pool made from ``settings.isolation`` for this call). A detector that fails while timed
+    fails its row; Ctrl-C marks the rows not yet timed interrupted (their accuracy kept)
+    and propagates."""
+    pool = workers if workers is not None else WorkerPool(settings.isolation)
     chunk = next(dataset.iter_chunks(settings.split, settings.timing_n, settings.timing_n))
     images = chunk.images
-    live: list[tuple[Detector, dict[str, Any], tuple[Callable[[], None], ...], int]] = []
-    for det, row in zip(dets, rows):
-        if row["status"] != "ok":
-            continue
-        try:
-            det.set_threads(settings.threads)
-            bs = int(getattr(det, "batch_size", None) or settings.batch_size)
-            calls = _calls(det, images, oracle_hints(chunk) if det.oracle else None, bs)
-            for fn in calls[:2]:  # warm-up
-                fn()
-            live.append((det, row, calls, bs))
-        except Exception as exc:
-            fail_row(row, exc)
-    rates: dict[int, list[list[float]]] = {i: [[], []] for i in range(len(live))}
-    bar = (progress or _no_progress)(max(1, rounds) * len(live), f"timing {len(live)} detectors, interleaved")
+    hints = oracle_hints(chunk)
+    live: list[tuple[Detector, dict[str, Any], Any, int, str]] = []
+    bar = None
     try:
+        for det, row in zip(dets, rows):
+            if row["status"] != "ok":
+                continue
+            try:
+                det.set_threads(settings.threads)
+                bs = int(getattr(det, "batch_size", None) or settings.batch_size)
+                h = hints if det.oracle else None
+                worker = pool.worker(det, settings.threads)
+                timer = (DetectorTimer(det, images, h, bs) if worker is None
+                         else _WorkerTimer(worker, pool, images, h, bs))
+                live.append((det, row, timer, bs, timing_where() if worker is None else WORKER_WHERE))
+            except (KeyboardInterrupt, DatasetError):
+                raise
+            except BaseException as exc:  # a failed row, never a dead run
+                fail_row(row, exc)
+                pool.release(det)
+        rates: dict[int, list[list[float]]] = {i: [[], []] for i in range(len(live))}
+        bar = (progress or _no_progress)(max(1, rounds) * len(live),
+                                         f"timing {len(live)} detectors x {max(1, rounds)} interleaved rounds")
+        if hasattr(bar, "unit"):
+            bar.unit = "timed"  # one tick per detector per round, not images (the run's bars count images)
         for _ in range(max(1, rounds)):
-            for i, (det, row, calls, _) in enumerate(live):
+            for i, (det, row, timer, _, _) in enumerate(live):
                 bar.update(1)
                 if row["status"] != "ok":
                     continue
                 try:
-                    calls[2]()  # settle: lets the previous detector's worker threads (e.g. ONNX Runtime's spin) go idle
-                    for k, fn in enumerate(calls[:2]):
-                        rates[i][k].append(_rate(fn, len(images)))
-                except Exception as exc:
+                    for k, rate in enumerate(timer.round()):
+                        rates[i][k].append(rate)
+                except KeyboardInterrupt:
+                    raise
+                except BaseException as exc:
                     fail_row(row, exc)
+                    pool.release(det)
+    except KeyboardInterrupt:
+        for row in rows:
+            if row["status"] == "ok":
+                interrupt_row(row, "during the timing pass", keep_metrics=True)
+        raise
     finally:
-        bar.close()
-    base = next((i for i, (det, row, _, _) in enumerate(live) if det.name == baseline and row["status"] == "ok"
+        if bar is not None:
+            bar.close()
+        if workers is None:
+            pool.close()
+    base = next((i for i, (det, row, *_) in enumerate(live) if det.name == baseline and row["status"] == "ok"
                  and row.get("variant", "default") == "default"), None)
-    for i, (det, row, _, bs) in enumerate(live):
+    for i, (det, row, _, bs, where) in enumerate(live):
         if row["status"] != "ok":
             continue
         single, batch = (np.asarray(r) for r in rates[i])
@@ -124,7 +203,7 @@ def interleaved_timing(dets: Sequence[Detector], rows: Sequence[dict[str, Any]],
         row.update({"fps_single": float(q["single"][1]), "fps_single_iqr": float(q["single"][2] - q["single"][0]),
                     "fps_batch": float(q["batch"][1]), "fps_batch_iqr": float(q["batch"][2] - q["batch"][0]),
                     "batch_size": bs, "timing_images": len(images), "timing_repeats": len(single),
-                    "timing_where": TIMING_WHERE, "timing_protocol": f"interleaved, {len(single)} rounds"})
+                    "timing_where": where, "timing_protocol": f"interleaved, {len(single)} rounds"})
         row.update(effective_gflops(det, row))
         if base is not None:
             bs_single, bs_batch = (np.asarray(r) for r in rates[base])
@@ -150,18 +229,31 @@ def choose_baseline(dets: Sequence[Detector], requested: str | None = None) -> s
 
 
 def time_rows(dets: Sequence[Detector], rows: Sequence[dict[str, Any]], dataset: Dataset,
-              settings: RunSettings, progress: ProgressFactory | None = None) -> None:
+              settings: RunSettings, progress: ProgressFactory | None = None,
+              workers: WorkerPool | None = None) -> None:
     """The timing phase of a patch run, after every accuracy pass: ``settings.timing`` picks
     interleaved rounds (ratios to ``settings.baseline`` within each round) or one detector
-    after another (medians of ``settings.repeats`` repeats, no paired ratios)."""
+    after another (medians of ``settings.repeats`` repeats, no paired ratios). ``workers``:
+    the run's worker processes (see :func:`interleaved_timing`)."""
     if settings.timing == "sequential":
-        for det, row in zip(dets, rows):
-            det.set_threads(settings.threads)
-            add_timing(row, det, dataset, settings)
-            if row["status"] == "ok":
-                row.update({"timing_protocol": f"sequential, {settings.repeats} repeats", **effective_gflops(det, row)})
+        pool = workers if workers is not None else WorkerPool(settings.isolation)
+        try:
+            for det, row in zip(dets, rows):
+                det.set_threads(settings.threads)
+                add_timing(row, det, dataset, settings, pool)
+                if row["status"] == "ok":
+                    row.update({"timing_protocol": f"sequential, {settings.repeats} repeats",
+                                **effective_gflops(det, row)})
+        except KeyboardInterrupt:
+            for row in rows:
+                if row["status"] == "ok" and "timing_protocol" not in row:
+                    interrupt_row(row, "before or during its timing pass", keep_metrics=True)
+            raise
+        finally:
+            if workers is None:
+                pool.close()
         return
     if settings.timing != "interleaved":
         raise UsageError(f"timing must be one of {', '.join(TIMING_MODES)}, got {settings.timing!r}")
     interleaved_timing(dets, rows, dataset, settings, settings.baseline or "", rounds=settings.repeats,
-                       progress=progress)
+                       progress=progress, workers=workers)

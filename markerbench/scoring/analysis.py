@@ -20,6 +20,7 @@ import numpy as np
 from markerbench.io import atomic_write_bytes
 from markerbench.running.predictions import cache_name
 from markerbench.running.variants import display_name, row_key
+from markerbench.scoring.uncertainty import CacheReader
 
 ANALYSIS_FILE = "analysis.npz"
 MAX_SAMPLES = 50_000
@@ -37,20 +38,23 @@ VARIABLES: tuple[tuple[str, str, tuple[str, ...]], ...] = (
 )
 
 
+#: Metadata columns each variable may come from, in order of preference ("scale" prefers sqrt(sx*sy)).
+_ALIASES: dict[str, tuple[str, ...]] = {
+    "scale": ("radius", "scale"),
+    "rotation": ("r1_deg", "angle_deg", "angle", "rotation"),
+    "contrast": ("contrast",),
+    "blur": ("blur", "blur_px", "blur_radius"),
+    "noise": ("noise",),
+}
+#: The only metadata columns kept (n,) each: the others would cost memory and are never read.
+_WANTED = frozenset({"sx", "sy"}.union(*_ALIASES.values()))
+
+
 def _variable(name: str, meta: Mapping[str, np.ndarray]) -> np.ndarray | None:
-    if name == "scale":
-        if "sx" in meta and "sy" in meta:
-            return np.sqrt(np.asarray(meta["sx"], float) * np.asarray(meta["sy"], float))
-        for alt in ("radius", "scale"):
-            if alt in meta:
-                return np.asarray(meta[alt], float)
-        return None
-    if name == "rotation":
-        for alt in ("r1_deg", "angle_deg", "angle", "rotation"):
-            if alt in meta:
-                return np.asarray(meta[alt], float)
-        return None
-    for alt in {"blur": ("blur", "blur_px", "blur_radius")}.get(name, (name,)):
+    """(n,) float values of a nuisance variable from the samples' metadata, or None."""
+    if name == "scale" and "sx" in meta and "sy" in meta:
+        return np.sqrt(np.asarray(meta["sx"], float) * np.asarray(meta["sy"], float))
+    for alt in _ALIASES.get(name, (name,)):
         if alt in meta:
             return np.asarray(meta[alt], float)
     return None
@@ -65,13 +69,18 @@ def _edges(values: np.ndarray) -> np.ndarray | None:
 
 
 def _load_rows(doc: Mapping[str, Any], pred_dir: Path, n: int) -> list[tuple[dict, np.ndarray]]:
+    """(row, its first ``n`` cache records (<= n,)) for every ok row with a predictions cache.
+
+    Read with plain reads of those records only (``CacheReader``): memory is bounded by
+    ``n`` per row whatever the cache's length.
+    """
     out = []
     for row in doc.get("results") or []:
         if row.get("status") != "ok":
             continue
         path = pred_dir / cache_name(row_key(row), str(row["dataset"]), str(row["split"]))
         if path.exists():
-            out.append((row, np.array(np.load(path, mmap_mode="r")[:n])))
+            out.append((row, CacheReader(path, n).read(0, n)))
     return out
 
 
@@ -129,6 +138,8 @@ def compute(doc: dict[str, Any], pred_dir: str | Path, dataset: Any, max_samples
     for chunk in dataset.iter_chunks(split, n, min(n, 1000)):
         k = len(chunk)
         for key, col in (chunk.meta or {}).items():
+            if key not in _WANTED:
+                continue
             arr = np.asarray(col)
             if arr.dtype.kind in "fiub":
                 meta.setdefault(key, []).append(arr.astype(np.float64))

@@ -11,8 +11,9 @@ dataset and split, from the predictions cache:
 * ``crlb_axis_px`` and ``efficiency``: where the dataset knows its renderer and noise
   model (``Dataset.crlb_per_sample``), the Cramér–Rao bound over the row's matched
   positives and that bound over the row's rmse_axis on the same samples;
-* ``warnings``: a mean signed offset above ``BIAS_WARN_PX``, no detections at all, or F1
-  = 0 with status ok, each with the likely cause.
+* ``warnings``: a mean signed offset above ``BIAS_WARN_PX``, no detections at all, F1
+  = 0 with status ok, each with the likely cause, or an RMSE that rests on a few outliers
+  (the worst 0.1 % of matches carry more than ``table.FRAGILE_MSE_SHARE`` of the MSE).
 
 The dataset-level bound (RMS over all test positives) goes to ``doc["coverage"]``.
 """
@@ -26,8 +27,10 @@ from typing import Any, Mapping
 import numpy as np
 
 from markerbench.running.predictions import cache_name
-from markerbench.scoring.crlb import LOCAL_LIMIT_PX
 from markerbench.running.variants import display_name, row_key
+from markerbench.scoring import table
+from markerbench.scoring.crlb import LOCAL_LIMIT_PX
+from markerbench.scoring.uncertainty import CHUNK, CacheReader, lockstep
 
 #: A row whose recall is below this share of the best recall is not a candidate for "best" on errors.
 LOW_RECALL_SHARE = 0.9
@@ -35,6 +38,9 @@ LOW_RECALL_SHARE = 0.9
 BIAS_WARN_PX = 0.1
 #: Positives the dataset-level bound is computed over at most (it is a smooth average; more adds nothing).
 CRLB_MAX_SAMPLES = 4000
+#: Samples per bound computation: its working memory grows with the chunk (~60 MB at 1,000, ~25 MB at 250),
+#: the bounds do not change with it.
+CRLB_CHUNK = 250
 
 
 def _hits(row: Mapping[str, Any], rec: np.ndarray, radius: float) -> np.ndarray:
@@ -71,11 +77,36 @@ def row_warnings(row: Mapping[str, Any]) -> list[str]:
     elif row.get("f1") == 0:
         out.append("F1 = 0 with status ok: detections exist but none matched within the radius; check the corner "
                    "order and ids (coded markers), the dictionary, or the coordinate convention")
+    note = fragile_rmse_note(row)
+    if note:
+        out.append(note)
     return out
 
 
+def fragile_rmse_note(row: Mapping[str, Any]) -> str | None:
+    """'rmse_px rests on N outliers; ...' when the worst 0.1 % of matches carry much of the MSE, else None."""
+    share, trimmed, rmse = row.get("mse_share_worst_0p1pct"), row.get("rmse_trimmed_px"), row.get("rmse_px")
+    if share is None or share <= table.FRAGILE_MSE_SHARE:
+        return None
+    n_tp = row.get("n_tp")
+    n = table.n_worst(n_tp)
+    who = f"{n} outlier{'s' if n != 1 else ''}" if n else "a few outliers"
+    of = f" of the {n_tp:,} matches" if n_tp else " of the matches"
+    # Both conventions: the Table I layout shows the per-axis RMSE, the other tables the Euclidean one.
+    axis = math.sqrt(2)
+    trim = f"{trimmed:.4f} px (per axis {trimmed / axis:.4f})" if trimmed is not None else "not known"
+    was = f" (rmse_px {rmse:.4f}, per axis {rmse / axis:.4f})" if rmse is not None else ""
+    return (f"rmse_px rests on {who}: the worst 0.1 %{of} carry {share * 100:.0f} % of the squared error; "
+            f"the 99 % trimmed RMSE is {trim}{was}")
+
+
 def add_coverage(doc: dict[str, Any], pred_dir: str | Path | None, dataset: Any = None) -> dict[str, Any]:
-    """Fill the coverage fields of every row of ``doc`` (in place) and ``doc["coverage"]``."""
+    """Fill the coverage fields of every row of ``doc`` (in place) and ``doc["coverage"]``.
+
+    The caches are streamed in chunks (``CacheReader``), so memory does not grow with the
+    number of samples: per chunk, each row's hits, their AND over the fair rows, and
+    running sums of the squared errors over it.
+    """
     rows = [r for r in doc.get("results") or [] if isinstance(r, dict)]
     for r in rows:
         r["warnings"] = row_warnings(r)
@@ -86,36 +117,66 @@ def add_coverage(doc: dict[str, Any], pred_dir: str | Path | None, dataset: Any 
         doc["coverage"] = info
         return doc
     radius = float((doc.get("config") or {}).get("radius_px") or 4.0)
-    groups: dict[tuple, list[tuple[dict, np.ndarray, np.ndarray]]] = {}
+    groups: dict[tuple, list[tuple[dict, CacheReader]]] = {}
     for r in rows:
         if r.get("status") != "ok" or r.get("mode") == "frame":
             continue
         path = Path(pred_dir) / cache_name(row_key(r), str(r["dataset"]), str(r["split"]))
         if not path.exists():
             continue
-        rec = np.load(path, mmap_mode="r")
-        index = np.asarray(rec["index"])
-        key = (r["dataset"], r["split"], len(index), hash(index.tobytes()))
-        groups.setdefault(key, []).append((r, rec, _hits(r, rec, radius)))
+        reader = CacheReader(path)
+        key = (r["dataset"], r["split"], reader.n, reader.digest(["index"]))
+        groups.setdefault(key, []).append((r, reader))
     datasets: list[dict[str, Any]] = []
-    for (name, split, _, _), members in groups.items():
-        fair = [hit for r, _, hit in members if not r.get("oracle")]
-        common = np.logical_and.reduce(fair) if fair else np.zeros(len(members[0][1]), bool)
-        for r, rec, hit in members:
-            # An oracle row is scored on the common positives it matched too (it may miss some).
-            mask = common & hit if r.get("oracle") else common
-            r["rmse_axis_common_px"] = _axis_rmse(rec, mask)
-            r["n_common"] = int(mask.sum())
-        entry: dict[str, Any] = {"dataset": name, "split": split, "n_common": int(common.sum()),
+    for (name, split, n, _), members in groups.items():
+        head_n = min(n, 2 * CRLB_MAX_SAMPLES)
+        heads, head_hits, n_common = _common_subset(members, radius, head_n)
+        entry: dict[str, Any] = {"dataset": name, "split": split, "n_common": n_common,
                                  "rows_in_common": [display_name(str(r["detector"]), r.get("variant"))
-                                                    for r, _, _ in members if not r.get("oracle")]}
-        bound = _bounds(dataset, name, split, members[0][1])
+                                                    for r, _ in members if not r.get("oracle")]}
+        bound = _bounds(dataset, name, split, heads[0])
         if bound is not None:
-            _add_efficiency(members, bound, entry)
+            _add_efficiency([(r, rec, hit) for (r, _), rec, hit in zip(members, heads, head_hits)], bound, entry)
         datasets.append(entry)
     info["datasets"] = datasets
     doc["coverage"] = info
     return doc
+
+
+def _common_subset(members: list[tuple[dict, CacheReader]], radius: float, head_n: int
+                   ) -> tuple[list[np.ndarray], list[np.ndarray], int]:
+    """Set every member's ``rmse_axis_common_px`` and ``n_common`` in one streamed pass.
+
+    Returns the first ``head_n`` records (head_n,) of each member, their hits (head_n,) bool
+    (the efficiency's samples) and the size of the common subset.
+    """
+    fair = [not r.get("oracle") for r, _ in members]
+    sq = np.zeros(len(members))  # sum of dx^2 + dy^2 over each member's common samples
+    count = np.zeros(len(members), dtype=np.int64)
+    n_common = 0
+    heads: list[list[np.ndarray]] = [[] for _ in members]
+    head_hits: list[list[np.ndarray]] = [[] for _ in members]
+    for start, recs in lockstep([reader for _, reader in members], CHUNK):
+        hits = [_hits(r, rec, radius) for (r, _), rec in zip(members, recs)]
+        fair_hits = [h for h, f in zip(hits, fair) if f]
+        common = np.logical_and.reduce(fair_hits) if fair_hits else np.zeros(len(recs[0]), bool)
+        n_common += int(common.sum())
+        for j, ((r, _), rec, hit) in enumerate(zip(members, recs, hits)):
+            # An oracle row is scored on the common positives it matched too (it may miss some).
+            mask = common & hit if r.get("oracle") else common
+            dx, dy = rec["x"][mask] - rec["gt_x"][mask], rec["y"][mask] - rec["gt_y"][mask]
+            sq[j] += float(np.sum(dx * dx) + np.sum(dy * dy))
+            count[j] += int(mask.sum())
+            if start < head_n:
+                heads[j].append(rec[: head_n - start].copy())  # not a view pinning the chunk
+                head_hits[j].append(hit[: head_n - start])
+        del recs, hits, fair_hits, common  # before the next chunk is read, so two chunks never coexist
+    for j, (r, _) in enumerate(members):
+        r["rmse_axis_common_px"] = float(math.sqrt(sq[j] / (2 * count[j]))) if count[j] else None
+        r["n_common"] = int(count[j])
+    cat = [np.concatenate(h) if h else np.zeros(0, members[0][1].dtype) for h in heads]
+    cat_hits = [np.concatenate(h) if h else np.zeros(0, bool) for h in head_hits]
+    return cat, cat_hits, n_common
 
 
 def _mark_low_recall(rows: list[dict[str, Any]]) -> None:
@@ -136,7 +197,11 @@ def _mark_low_recall(rows: list[dict[str, Any]]) -> None:
 
 
 def _bounds(dataset: Any, name: str, split: str, rec: np.ndarray) -> np.ndarray | None:
-    """(N, 2) per-sample bounds on x and y for the cached samples (NaN for negatives), or None."""
+    """(N, 2) per-sample bounds on x and y for the cached records ``rec`` (N,) (NaN for negatives), or None.
+
+    ``rec`` is the first samples of a cache (at most 2 x CRLB_MAX_SAMPLES): the bound is an
+    average that more samples would not change, and its cost grows with them.
+    """
     hook = getattr(dataset, "crlb_per_sample", None)
     if dataset is None or hook is None or getattr(dataset, "name", None) != name:
         return None
@@ -144,7 +209,7 @@ def _bounds(dataset: Any, name: str, split: str, rec: np.ndarray) -> np.ndarray 
     out = np.full((len(index), 2), np.nan)
     start = 0
     # The first 2 x CRLB_MAX_SAMPLES samples (half positives); efficiency uses the same ones.
-    for chunk in dataset.iter_chunks(split, min(len(index), 2 * CRLB_MAX_SAMPLES)):
+    for chunk in dataset.iter_chunks(split, min(len(index), 2 * CRLB_MAX_SAMPLES), CRLB_CHUNK):
         b = hook(chunk)
         if b is None:
             return None

@@ -1,34 +1,96 @@
 """What every run adds after its detectors ran: intervals, comparisons, error analysis, protocol notes.
 
 ``finish`` is called by :func:`markerbench.api.run` and :func:`markerbench.api.rescore`
-on the results document before it is written.
+on the results document before it is written. These phases take seconds on a large run
+(the bootstrap most), so ``finish`` names each one through an optional ``progress``
+callback; :func:`stderr_progress` is the one the CLI uses.
 """
 
 from __future__ import annotations
 
+import sys
+import time
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 from markerbench.scoring import analysis, coverage, uncertainty
 from markerbench.running.variants import display_name
 
 
+#: Called with one line at the start of each finishing phase (None: silent).
+Progress = Callable[[str], None]
+
+
+def stderr_progress(enabled: bool | None = None) -> Progress | None:
+    """A ``progress`` callback printing ``markerbench: LINE`` on stderr; None when ``enabled`` is False.
+
+    ``enabled`` follows :func:`markerbench.api.run`'s ``progress`` (None: on, False: --quiet).
+    """
+    if enabled is False:
+        return None
+
+    def report(line: str) -> None:
+        print(f"markerbench: {line}", file=sys.stderr, flush=True)
+
+    return report
+
+
+class _Phases:
+    """Names each phase through ``progress`` as it starts, and their times in one line at the end."""
+
+    def __init__(self, progress: Progress | None) -> None:
+        self.progress = progress
+        self.times: list[tuple[str, float]] = []  # (phase, seconds); the last one still running
+        self._since = time.perf_counter()
+
+    def _close(self) -> None:
+        now = time.perf_counter()
+        if self.times:
+            self.times[-1] = (self.times[-1][0], now - self._since)
+        self._since = now
+
+    def start(self, name: str, detail: str) -> None:
+        self._close()
+        self.times.append((name, 0.0))
+        if self.progress is not None:
+            self.progress(f"{name}: {detail} ...")
+
+    def done(self) -> None:
+        self._close()
+        if self.progress is not None and self.times:
+            total = sum(t for _, t in self.times)
+            self.progress(f"finishing took {total:.1f} s ("
+                          + ", ".join(f"{name} {t:.1f} s" for name, t in self.times) + ")")
+
+
 def finish(doc: dict[str, Any], out: str | Path | None, dataset: Any = None,
            bootstrap: int = uncertainty.DEFAULT_RESAMPLES, bootstrap_seed: int = uncertainty.DEFAULT_SEED,
-           analysis_samples: int = analysis.MAX_SAMPLES) -> dict[str, Any]:
-    """Add ``*_ci``, ``comparisons``, ``bootstrap``, ``error_analysis`` and protocol notes to ``doc``."""
+           analysis_samples: int = analysis.MAX_SAMPLES, progress: Progress | None = None) -> dict[str, Any]:
+    """Add ``*_ci``, ``comparisons``, ``bootstrap``, ``error_analysis`` and protocol notes to ``doc``.
+
+    ``progress`` (e.g. :func:`stderr_progress`) gets one line as each phase starts and one
+    with their times at the end; None says nothing.
+    """
+    phases = _Phases(progress)
     if out is not None:
         pred_dir = Path(out) / "predictions"
+        rows = sum(1 for r in doc.get("results") or [] if isinstance(r, Mapping) and r.get("status") == "ok")
         if dataset is None:
             dataset = _dataset_of(doc)
+        phases.start("coverage", f"common-subset RMSE, Cramér–Rao bound and efficiency over {rows} ok row(s)")
         coverage.add_coverage(doc, pred_dir, dataset)
+        if bootstrap > 0:
+            phases.start("bootstrap", f"95 % intervals, {bootstrap} resamples over {rows} ok row(s)")
         uncertainty.add_uncertainty(doc, pred_dir, bootstrap, bootstrap_seed)
         if dataset is not None and analysis_samples > 0:
+            phases.start("error analysis", f"worst failures and error vs conditions, up to {analysis_samples:,} "
+                         "samples per row")
             analysis.write(out, doc, dataset, analysis_samples)
     else:
         coverage.add_coverage(doc, None)
         doc["bootstrap"] = {"resamples": 0, "skipped": "no output folder, so no predictions cache to resample"}
     doc.setdefault("protocol", {}).update(extra_protocol_notes(doc))
+    phases.done()
     return doc
 
 

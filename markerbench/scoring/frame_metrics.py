@@ -166,10 +166,23 @@ class _FrameTally:
         e2 = (d ** 2).sum(axis=1)
         self.sum_sq = float(e2.sum())
         self.sum_dx, self.sum_dy = (float(d[:, 0].sum()), float(d[:, 1].sum())) if len(d) else (0.0, 0.0)
-        self._err = np.sort(np.sqrt(e2))
+        self._e2 = np.sort(e2)
+        self._err = np.sqrt(self._e2)
 
     def quantile(self, q: float) -> float | None:
         return float(np.quantile(self._err, q)) if self.tp else None  # exact: frame errors are few
 
     def matched_within(self, t: np.ndarray) -> np.ndarray:
         return np.searchsorted(self._err, np.asarray(t), side="right")
+
+    def worst_sum_sq(self, share: float) -> float | None:
+        """Exact: the largest ``floor(share * tp)`` squared errors, plus the next one by its fraction."""
+        if not self.tp:
+            return None
+        want = share * self.tp
+        whole = min(math.floor(want), self.tp)
+        worst = self._e2[::-1]
+        total = float(worst[:whole].sum())
+        if whole < self.tp:
+            total += (want - whole) * float(worst[whole])
+        return total

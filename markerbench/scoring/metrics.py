@@ -142,6 +142,22 @@ class PatchScorer:
     def errors_sample(self) -> np.ndarray:
         return np.concatenate(self.kept) if self.kept else np.zeros(0)
 
+    def worst_sum_sq(self, share: float) -> float | None:
+        """dx^2 + dy^2 summed over the worst ``share`` of true positives, from the histogram's upper tail.
+
+        Each error counts as its bin's centre: the tail holds the largest errors, where a
+        1e-4 px bin is a small relative error. The boundary bin counts with the fraction needed.
+        """
+        if self.tp == 0:
+            return None
+        want = share * self.tp
+        nz = np.flatnonzero(self.hist)[::-1]  # occupied bins, largest error first
+        counts = self.hist[nz].astype(np.float64)
+        before = np.cumsum(counts) - counts  # matches in the bins above each one
+        take = np.clip(want - before, 0.0, counts)
+        centre = (nz + 0.5) * HIST_BIN_PX
+        return float(np.sum(take * centre * centre))
+
     @property
     def sum_dx(self) -> float:
         return self._dx_fixed / FIXED_SCALE

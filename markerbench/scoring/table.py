@@ -42,6 +42,13 @@ class Tally(Protocol):
     def matched_within(self, t: np.ndarray) -> np.ndarray:
         """Number of true positives with error <= each t (same shape as ``t``)."""
 
+    def worst_sum_sq(self, share: float) -> float | None:
+        """Sum of dx^2 + dy^2 over the worst ``share`` of the true positives (None without any).
+
+        ``share * tp`` matches' worth, largest errors first; the match on the boundary counts
+        with its fraction, so the figure moves smoothly with ``tp`` (see :func:`worst_share`).
+        """
+
 
 @dataclass(frozen=True)
 class Metric:
@@ -86,6 +93,34 @@ def _accuracy(t: Tally) -> float | None:
     return None if t.mode != PATCH or t.tn is None else _div(t.tp + t.tn, t.n)
 
 
+#: The tail whose share of the squared error says whether an RMSE rests on a few matches.
+WORST_SHARE = 0.001
+#: The share of matches the trimmed RMSE keeps (the best ones).
+TRIM_KEEP = 0.99
+#: A row whose worst 0.1 % of matches carry more than this share of the MSE gets a note: its
+#: RMSE is fragile. For Gaussian errors the worst 0.1 % carry about 0.8 % (a chi-square-2 tail).
+FRAGILE_MSE_SHARE = 0.25
+
+
+def worst_share(t: Tally) -> float | None:
+    """Share of the sum of squared errors carried by the worst ``WORST_SHARE`` of the matches."""
+    tail = t.worst_sum_sq(WORST_SHARE) if t.tp else None
+    return None if tail is None or t.sum_sq <= 0 else min(1.0, tail / t.sum_sq)
+
+
+def _rmse_trimmed(t: Tally) -> float | None:
+    if not t.tp:
+        return None
+    # Exact total minus the (large, so well-binned) worst 1 %; never below 0 from binning.
+    kept = max(0.0, t.sum_sq - (t.worst_sum_sq(1 - TRIM_KEEP) or 0.0))
+    return math.sqrt(kept / (TRIM_KEEP * t.tp))
+
+
+def n_worst(tp: int | None) -> int:
+    """About how many matches the worst ``WORST_SHARE`` spans (at least one), for notes."""
+    return max(1, math.floor(WORST_SHARE * tp + 0.5)) if tp else 0
+
+
 def loc_recall(t: Tally, grid: np.ndarray = LOC_GRID_PX) -> np.ndarray:
     """The localisation-recall curve: share of all true markers matched within each t (grid,)."""
     if not t.n_pos:
@@ -115,6 +150,13 @@ METRICS: list[Metric] = [
            lambda t: t.quantile(0.5), design=True),
     Metric("p95_err_px", "px", "lower", BOTH, "95th percentile of the true positives' Euclidean errors",
            lambda t: t.quantile(0.95), design=True),
+    Metric("rmse_trimmed_px", "px", "lower", BOTH,
+           "rmse_px over the best 99 % of the true positives (the worst 1 % left out, the boundary match by its "
+           "fraction): what rmse_px is without its outliers", _rmse_trimmed),
+    Metric("mse_share_worst_0p1pct", "", None, BOTH,
+           "share of the true positives' summed squared error (dx^2 + dy^2) carried by the worst 0.1 % of them "
+           f"(about 0.008 for Gaussian errors; above {FRAGILE_MSE_SHARE:g} rmse_px rests on a few outliers)",
+           worst_share),
     Metric("precision", "", "higher", BOTH, "true positives / detections called positive",
            lambda t: _div(t.tp, t.tp + t.fp), design=True),
     Metric("recall", "", "higher", BOTH, "true positives / true markers", lambda t: _div(t.tp, t.n_pos),

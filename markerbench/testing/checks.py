@@ -2,7 +2,9 @@
 
 Each check builds a fresh detector, runs it on images made here (never ground truth
 passed to the detector) and returns a CheckResult instead of raising, so the CLI can
-print a line per check.
+print a line per check. With an ``Isolation`` (``markerbench check-plugin`` passes one),
+each check runs in the detector's worker process, so a check that hangs, panics, exits
+or crashes is a failed check with its reason and the next check gets a fresh worker.
 
 Patch detectors are checked on 24x24 marker patches (the top candidate must be the
 marker). A detector without "patch" in its modes, or one whose ``contract_scene()``
@@ -14,8 +16,9 @@ must be found (nearest candidate, with the same id when the scene has ids).
 from __future__ import annotations
 
 import traceback
+import warnings
 from dataclasses import dataclass
-from typing import Callable, Iterator
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -23,6 +26,8 @@ from markerbench.detector import Detections, Detector, validate_detections
 from markerbench.datasets.synthetic.geometry import MarkerParams
 from markerbench.datasets.synthetic.reference import render_reference
 from markerbench.datasets.synthetic.render import render_batch
+from markerbench.running.isolation import (CHECK_BUDGET_S, DetectorSpec, Isolation, IsolationWarning, Worker,
+                                           WorkerFailure, describe_exception)
 
 #: Known sub-pixel centres (x, y) in markerbench's convention (origin at the centre of
 #: the top-left pixel); their phases cover the pixel so a detector with a half-pixel
@@ -283,7 +288,13 @@ CHECKS: dict[str, Callable[[Detector], str]] = {
 }
 
 
-def run_check(name: str, make: Callable[[], Detector]) -> CheckResult:
+#: A detector factory the kit accepts: a Detector class (built with its defaults), a
+#: DetectorSpec, or any callable returning a Detector (which runs in-process only).
+Factory = Callable[[], Detector] | type | DetectorSpec
+
+
+def _check_here(name: str, make: Callable[[], Detector]) -> CheckResult:
+    """Run check ``name`` in this process; an Exception is a failed check, a BaseException propagates."""
     try:
         return CheckResult(name, True, CHECKS[name](make()))
     except Exception as exc:
@@ -291,6 +302,71 @@ def run_check(name: str, make: Callable[[], Detector]) -> CheckResult:
         return CheckResult(name, False, detail)
 
 
-def run_checks(make: Callable[[], Detector]) -> Iterator[CheckResult]:
-    for name in CHECKS:
-        yield run_check(name, make)
+def _check_task(name: str, spec: DetectorSpec) -> CheckResult:
+    """In a worker process: one check on a fresh detector (a BaseException kills the worker, as it should)."""
+    return _check_here(name, spec.build)
+
+
+def run_check(name: str, make: Factory, isolation: Isolation | None = None) -> CheckResult:
+    """Check ``name`` on a detector from ``make``; never raises for the detector's sake.
+
+    In this process (the default) a BaseException from the detector (SystemExit, a panic)
+    is a failed check too; with an enabled ``isolation`` the check runs in a worker process
+    (see :func:`run_checks`)."""
+    if isolation is not None and isolation.enabled:
+        return next(run_checks(make, isolation, names=[name]))
+    build = make.build if isinstance(make, DetectorSpec) else make
+    try:
+        return _check_here(name, build)
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:
+        return CheckResult(name, False, f"{describe_exception(exc)}\n{traceback.format_exc(limit=4)}")
+
+
+def _spec(make: Factory) -> DetectorSpec | str:
+    if isinstance(make, DetectorSpec):
+        return make
+    if isinstance(make, type) and issubclass(make, Detector):
+        return DetectorSpec.of(make)
+    return "a detector factory that is not a Detector class cannot be sent to a worker process"
+
+
+def _failed(name: str, exc: WorkerFailure) -> CheckResult:
+    tail = exc.traceback_text.strip().splitlines()[-6:]
+    return CheckResult(name, False, "\n".join([exc.reason, *tail]) if tail else exc.reason)
+
+
+def run_checks(make: Factory, isolation: Isolation | None = None,
+               names: Sequence[str] | None = None) -> Iterator[CheckResult]:
+    """Every check (or ``names``) on detectors from ``make``, one CheckResult each, in CHECKS order.
+
+    With an enabled ``isolation`` and a ``make`` that can travel (a Detector class or a
+    DetectorSpec) the checks run in a worker process under its time and memory limits
+    (``CHECK_BUDGET_S`` each unless ``isolation.time_limit`` is set): a check that hangs,
+    panics, exits or crashes fails with its reason, and the next check starts a new worker.
+    """
+    names = list(CHECKS if names is None else names)
+    spec = _spec(make) if isolation is not None and isolation.enabled else None
+    if isinstance(spec, str):
+        warnings.warn(f"{spec}; the checks run in this process", IsolationWarning, stacklevel=2)
+        spec = None
+    if spec is None:
+        for name in names:
+            yield run_check(name, make)
+        return
+    assert isolation is not None
+    worker: Worker | None = None
+    try:
+        for name in names:
+            try:
+                if worker is None or not worker.alive:
+                    worker = Worker(isolation, str(getattr(make, "name", "") or name))
+                result: Any = worker.call(_check_task, name, spec, budget=isolation.budget(base=CHECK_BUDGET_S),
+                                          what=f"{name} check")
+            except WorkerFailure as exc:
+                result = _failed(name, exc)
+            yield result
+    finally:
+        if worker is not None:
+            worker.close()

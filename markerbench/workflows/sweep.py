@@ -25,7 +25,8 @@ import numpy as np
 
 from markerbench import __version__, environment
 from markerbench.errors import UsageError
-from markerbench.results import DESIGN_COLUMNS, Results, ensure_writable
+from markerbench.io import RunFolder, aborts_unfinished_folders
+from markerbench.results import DESIGN_COLUMNS, Results
 from markerbench.scoring import coverage
 
 DATASET = "synthetic-controlled"
@@ -89,19 +90,23 @@ class _Cached:
         return iter(self._memo[key])
 
 
+@aborts_unfinished_folders
 def run_sweep(detectors: Any = None, vary: Sequence[tuple[str, Sequence[float]]] = (), grid: bool = False,
               fixed: Mapping[str, Any] | None = None, n: int = DEFAULT_N, tune_n: int = DEFAULT_TUNE_N,
               seed: int | None = None, out: str | Path | None = None, fps: bool = False, timing_n: int = 512,
               repeats: int = 5, threads: int | None = None, chunk_size: int = DEFAULT_CHUNK, executor: Any = None,
               address: str | None = None, progress: bool | None = None, registry: Any = None,
-              command: str | None = None, baseline: str | None = None) -> Results:
+              command: str | None = None, baseline: str | None = None, isolation: Any = None) -> Results:
     """Run a sweep and return its document as a Results (``.doc``); written to ``out`` if given.
 
     ``baseline``: the detector throughput ratios are taken against (None: corner-subpix
-    when it runs, else the first detector)."""
+    when it runs, else the first detector). ``isolation``: a
+    ``markerbench.running.isolation.Isolation`` (None: the default, each detector in its own
+    worker process, kept from point to point; a failure at one point fails only that row)."""
     from markerbench.api import _plugin_list, _plugin_of, _progress_factory, resolve_detectors
     from markerbench.running.executors import ShardSource, make_executor, splits_needed
     from markerbench.plugins import get_registry
+    from markerbench.running.isolation import WorkerPool
     from markerbench.running.runner import RunSettings, evaluate, TIMING_WHERE
     from markerbench.running.throughput import choose_baseline, time_rows
 
@@ -114,9 +119,9 @@ def run_sweep(detectors: Any = None, vary: Sequence[tuple[str, Sequence[float]]]
             raise UsageError(f"--set {name} conflicts with --vary {name}")
     datasets = [registry.build_dataset(DATASET, seed=seed, **{**fixed, **p}) for _, p in pts]
     dets = resolve_detectors(detectors, registry, "patch")
-    out_path = Path(out) if out is not None else None
-    if out_path is not None:
-        ensure_writable(out_path)
+    # Written into a staging folder swapped in when complete (as a run is): never half a sweep.
+    folder = RunFolder(out) if out is not None else None
+    out_path = folder.path if folder is not None else None
     if threads is not None:
         import cv2
 
@@ -125,6 +130,7 @@ def run_sweep(detectors: Any = None, vary: Sequence[tuple[str, Sequence[float]]]
                            repeats=int(repeats), chunk_size=int(chunk_size), threads=threads)
     make_bar = _progress_factory(progress)
     ex = make_executor(executor, address)
+    pool = WorkerPool(isolation)
     rows: list[dict[str, Any]] = []
     try:
         where = ex.describe()
@@ -144,15 +150,16 @@ def run_sweep(detectors: Any = None, vary: Sequence[tuple[str, Sequence[float]]]
             point_dir = out_path / "predictions" / f"point-{i:03d}" if out_path is not None else None
             for j, det in enumerate(dets):
                 row, _ = evaluate(det, _plugin_of(registry, det), cached if not sources else ds, settings, point_dir,
-                                  make_bar, source=sources.get((i, j)))
+                                  make_bar, source=sources.get((i, j)), workers=pool)
                 row.update({"point": i, "variable": label, "value": p.get(label) if label != "grid" else None,
                             **{k: ds.config[k] for k in entry.cls.options}})
                 point_rows.append(row)
             coverage.add_coverage({"results": point_rows, "config": {"radius_px": settings.radius}}, point_dir, ds)
             if fps:
-                time_rows(dets, point_rows, ds, timing)
+                time_rows(dets, point_rows, ds, timing, workers=pool)
             rows.extend(point_rows)
     finally:
+        pool.close()
         if ex is not executor:
             ex.close()
     doc = {
@@ -176,8 +183,9 @@ def run_sweep(detectors: Any = None, vary: Sequence[tuple[str, Sequence[float]]]
     }
     doc["headline"] = headline(doc)
     results = Results(doc)
-    if out_path is not None:
-        write_sweep(out_path, results.doc)
+    if folder is not None:
+        write_sweep(folder.path, results.doc)
+        folder.commit()
     return results
 
 
@@ -205,7 +213,9 @@ def curves(doc: Mapping[str, Any], variable: str, metric: str) -> dict[str, tupl
 
 
 def crossing(xs: Sequence[float], ys: Sequence[float | None], level: float = F1_LEVEL) -> float | None:
-    """The first x at which y falls below ``level`` (linear interpolation); None if it never does."""
+    """The first x at which y falls below ``level`` (linear interpolation); None if it never does.
+
+    Finer than the grid supports on a coarse sweep: the headline reports :func:`bracket` instead."""
     prev = None
     for x, y in zip(xs, ys):
         if y is None:
@@ -219,9 +229,30 @@ def crossing(xs: Sequence[float], ys: Sequence[float | None], level: float = F1_
     return None
 
 
+def bracket(xs: Sequence[float], ys: Sequence[float | None], level: float = F1_LEVEL
+            ) -> tuple[float | None, float] | None:
+    """Where y first falls below ``level``, as the grid brackets it: (the last x still at or above
+    ``level``, the first x below it); (None, x) if the first measured point is already below;
+    None if it never falls below. No interpolation: the grid says no more than that."""
+    prev = None
+    for x, y in zip(xs, ys):
+        if y is None:
+            continue
+        if y < level:
+            return (prev, float(x))
+        prev = float(x)
+    return None
+
+
+def _between(var: str, b: tuple[float | None, float] | None) -> str:
+    lo, hi = b if b is not None else (None, math.nan)
+    return f"at {var} = {hi:g} already" if lo is None else f"between {var} {lo:g} and {hi:g}"
+
+
 def headline(doc: Mapping[str, Any]) -> list[dict[str, Any]]:
-    """Per variable: per detector F1 and RMSE at both ends and where F1 first drops below 0.9."""
+    """Per variable: per detector F1 and RMSE at both ends and the grid interval where F1 first drops below 0.9."""
     oracle = {r["detector"] for r in doc["results"] if r.get("oracle")}
+    below, drop_key = f"f1_below_{F1_LEVEL}_between", f"f1_drop_{F1_DROP}_between"
     out = []
     for var in doc["config"]["vary"]:
         f1 = curves(doc, var, "f1")
@@ -231,25 +262,27 @@ def headline(doc: Mapping[str, Any]) -> list[dict[str, Any]]:
             rx, ry = rmse.get(det, ([], []))
             first = ys[0] if ys else None
             per.append({"detector": det, "oracle": det in oracle, "f1_first": first,
-                        "f1_last": ys[-1] if ys else None, "f1_below_0.9_at": crossing(xs, ys),
-                        f"f1_drop_{F1_DROP}_at": crossing(xs, ys, first - F1_DROP) if first is not None else None,
+                        "f1_last": ys[-1] if ys else None, below: bracket(xs, ys),
+                        drop_key: bracket(xs, ys, first - F1_DROP) if first is not None else None,
                         "rmse_axis_first": ry[0] if ry else None, "rmse_axis_last": ry[-1] if ry else None})
         fair = [p for p in per if not p["oracle"] and p["f1_first"] is not None]
         text = ""
         if fair:
             def key(p: dict[str, Any]) -> tuple[float, float]:
-                # Fastest to degrade: the first to lose F1_DROP of its own starting F1.
-                c = p[f"f1_drop_{F1_DROP}_at"]
+                # Fastest to degrade: the first grid point at which it has lost F1_DROP of its own
+                # starting F1; between two that lose it at the same point, the larger total drop.
+                b = p[drop_key]
                 drop = (p["f1_first"] or 0) - (p["f1_last"] if p["f1_last"] is not None else 0)
-                return (c if c is not None else math.inf, -drop)
+                return (b[1] if b is not None else math.inf, -drop)
 
             worst, best = min(fair, key=key), max(fair, key=key)
             xs = doc["config"]["vary"][var]
+
             def where(p: dict[str, Any]) -> str:
-                c, d = p["f1_below_0.9_at"], p[f"f1_drop_{F1_DROP}_at"]
-                a = f"F1 < {F1_LEVEL} from {var} ≈ {c:.3g}" if c is not None else \
+                c, d = p[below], p[drop_key]
+                a = f"F1 < {F1_LEVEL} {_between(var, c)}" if c is not None else \
                     f"F1 ≥ {F1_LEVEL} up to {var} = {xs[-1]:g}"
-                b = f"loses {F1_DROP} of F1 by {var} ≈ {d:.3g}" if d is not None else f"never loses {F1_DROP} of F1"
+                b = f"loses {F1_DROP} of F1 {_between(var, d)}" if d is not None else f"never loses {F1_DROP} of F1"
                 return f"{b}; {a}"
             top = max(fair, key=lambda p: p["f1_last"] if p["f1_last"] is not None else -1.0)
             text = (f"{var} {xs[0]:g}→{xs[-1]:g}: {worst['detector']} degrades fastest ({where(worst)}; F1 "
@@ -262,6 +295,14 @@ def headline(doc: Mapping[str, Any]) -> list[dict[str, Any]]:
 
 def _g(v: Any) -> str:
     return "–" if v is None else f"{v:.3f}"
+
+
+def _span(b: Sequence[float | None] | None) -> str:
+    """A headline bracket for the table: "0–1.5", "≤ 0" (below from the first point) or "never"."""
+    if b is None:
+        return "never"
+    lo, hi = b
+    return f"≤ {hi:g}" if lo is None else f"{lo:g}–{hi:g}"
 
 
 # --- output ------------------------------------------------------------------------------
@@ -295,42 +336,83 @@ def write_sweep(out: Path, doc: Mapping[str, Any]) -> list[Path]:
     return written
 
 
-def plot_curve(doc: Mapping[str, Any], variable: str, metric: str) -> bytes:
-    import matplotlib.style
-    from matplotlib import rc_context
+#: y-axis label of each plotted metric, with its unit.
+METRIC_AXES = {"rmse_axis_px": "RMSE per axis (px)", "f1": "F1 (0–1)",
+               "accuracy": "accuracy (share of samples decided right)"}
 
-    from markerbench.reporting.plots import _colours, _render
-    from matplotlib.figure import Figure
+
+def sweep_figure(doc: Mapping[str, Any], variable: str, metric: str) -> Any:
+    """``metric`` against ``variable``, one panel per detector group (others grey behind); a Figure.
+
+    Detectors without a value of ``metric`` at any point (position-only detectors have no
+    F1) are named under the figure; curves that coincide take turns along their common path
+    (interleaved dashes) and are named there too.
+    """
+    from markerbench.reporting.plots import (coincidence_note, coincident_lines, legend_outside, line_kw, log_scale,
+                                             note_below, panels, run_styles, spread, styled)
+    from markerbench.reporting.style import CONTEXT, REFERENCE, Group
 
     data = curves(doc, variable, metric)
     oracle = {r["detector"] for r in doc["results"] if r.get("oracle")}
-    with rc_context(), matplotlib.style.context("default"):
-        fig = Figure(figsize=(7, 4.5))
-        ax = fig.subplots()
-        for (det, (xs, ys)), colour in zip(sorted(data.items()), _colours(len(data))):
-            y = np.array([np.nan if v is None else v for v in ys], dtype=float)
-            ax.plot(xs, y, marker="o", markersize=3.5, color=colour, linestyle="--" if det in oracle else "-",
-                    label=det + (" (oracle)" if det in oracle else ""))
-        if metric == "f1":
-            ax.axhline(F1_LEVEL, color="grey", linestyle=":", linewidth=1)
-        unit = {"rmse_axis_px": " (px, per axis)"}.get(metric, "")
-        nominal = doc.get("nominal", {})
-        ax.set(xlabel=f"{variable} ({NUISANCE_UNITS.get(variable, '')})", ylabel=metric + unit,
-               title=f"{metric} vs {variable} on {DATASET} (others nominal: "
-                     + ", ".join(f"{k}={v:g}" for k, v in nominal.items() if k != variable) + ")")
-        ax.title.set_fontsize(8)
-        if metric == "rmse_axis_px":
-            ys = [v for _, (_, vals) in data.items() for v in vals if v]
-            if ys and max(ys) / max(min(ys), 1e-9) > 20:
-                ax.set_yscale("log")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7)
-        fig.tight_layout()
-        return _render(fig)
+    styles, groups = run_styles(doc)
+    arrays = {det: (xs, np.array([np.nan if v is None else v for v in ys], dtype=float))
+              for det, (xs, ys) in data.items()}
+    empty = sorted(det for det, (_, y) in arrays.items() if not np.isfinite(y).any())
+    # Sweep rows are keyed by detector (a sweep runs no tuned variants), as the style map is.
+    groups = [g for g in (Group(g.title, tuple(n for n in g.names if n in arrays and n not in empty))
+                          for g in groups) if g.names]
+    log = metric == "rmse_axis_px"
+    ys = [v for _, y in arrays.values() for v in y if np.isfinite(v) and v > 0]
+    log = log and bool(ys) and max(ys) / max(min(ys), 1e-9) > 20
+    nominal = doc.get("nominal", {})
+    unit = NUISANCE_UNITS.get(variable)
+    notes, every = [], []
+    with styled():
+        fig, axes = panels(groups or [Group("", ())], panel_w=3.8, panel_h=2.8)
+        for ax, g in zip(axes, groups):
+            for det, (xs, y) in arrays.items():
+                if det not in g.names:
+                    ax.plot(xs, y, color=CONTEXT, linewidth=0.8, zorder=1)
+            clusters = coincident_lines({d: arrays[d] for d in g.names}, tol=0.002, log=log)
+            every += clusters
+            shift = spread(clusters)
+            for det in g.names:
+                xs, y = arrays[det]
+                st = styles[det]
+                ax.plot(xs, y, marker=st.marker, markersize=4.5, color=st.colour, zorder=3,
+                        label=det + (" (oracle)" if det in oracle else ""),
+                        **line_kw(shift.get(det, (0, 1)), "--" if det in oracle else "-"))
+        for ax in axes:
+            if metric == "f1":
+                ax.axhline(F1_LEVEL, color=REFERENCE, linestyle=":", linewidth=1, label=f"F1 = {F1_LEVEL}")
+            if log:
+                log_scale(ax, "y")
+            ax.set_xlabel(f"{variable} ({unit})" if unit else variable, fontsize=8)
+            ax.set_ylabel(METRIC_AXES.get(metric, metric), fontsize=8)
+            ax.grid(True, which="both", alpha=0.25)
+            legend_outside(ax)
+        if not groups:
+            axes[0].text(0.5, 0.5, f"no {metric} values", ha="center", va="center", transform=axes[0].transAxes)
+        others = ", ".join(f"{k}={v:g}" for k, v in nominal.items() if k != variable)
+        fig.suptitle(f"{metric} vs {variable} on {DATASET}" + (f" (others nominal: {others})" if others else ""),
+                     fontsize=10)
+        notes = [n for n in (coincidence_note(every), f"No {metric} at any point: {', '.join(empty)}." if empty
+                             else "") if n]
+        if notes:
+            note_below(fig, " ".join(notes))
+    return fig
 
 
-NUISANCE_UNITS = {"blur": "Gaussian sigma, px", "noise": "Gaussian sigma, grey levels", "scale": "radius factor",
-                  "angle": "degrees from the pixel axes", "contrast": "factor", "perspective": "tilt, degrees"}
+def plot_curve(doc: Mapping[str, Any], variable: str, metric: str) -> bytes:
+    """PNG bytes of :func:`sweep_figure`."""
+    from markerbench.reporting.plots import render_png
+
+    return render_png(sweep_figure(doc, variable, metric))
+
+
+NUISANCE_UNITS = {"blur": "Gaussian sigma, px", "noise": "Gaussian sigma, grey levels",
+                  "scale": "factor on the marker radius", "angle": "degrees from the pixel axes",
+                  "contrast": "factor on the marker's grey-level contrast", "perspective": "tilt, degrees"}
 
 
 def render_markdown(doc: Mapping[str, Any], plots: Sequence[tuple[str, str, str]]) -> str:
@@ -349,13 +431,12 @@ def render_markdown(doc: Mapping[str, Any], plots: Sequence[tuple[str, str, str]
               f"- **Where measured**: {doc['protocol']['where_measured']}", "", "## Headline", ""]
     lines += [f"- {h['text']}" for h in doc["headline"] if h["text"]] + [""]
     for h in doc["headline"]:
-        lines += [f"### {h['variable']}", "", f"| detector | F1 first | F1 last | F1 < 0.9 from | F1 −{F1_DROP} by | "
-                  "rmse_axis first | rmse_axis last |", "|---|---:|---:|---:|---:|---:|---:|"]
+        lines += [f"### {h['variable']}", "", f"| detector | F1 first | F1 last | F1 < {F1_LEVEL} between | "
+                  f"F1 −{F1_DROP} between | rmse_axis first | rmse_axis last |", "|---|---:|---:|---:|---:|---:|---:|"]
         for p in h["detectors"]:
-            c, d = p["f1_below_0.9_at"], p[f"f1_drop_{F1_DROP}_at"]
+            c, d = p.get(f"f1_below_{F1_LEVEL}_between"), p.get(f"f1_drop_{F1_DROP}_between")
             lines.append(f"| {p['detector']}{' †oracle' if p['oracle'] else ''} | {_g(p['f1_first'])} | "
-                         f"{_g(p['f1_last'])} | {'never' if c is None else f'{c:.3g}'} | "
-                         f"{'never' if d is None else f'{d:.3g}'} | "
+                         f"{_g(p['f1_last'])} | {_span(c)} | {_span(d)} | "
                          f"{_g(p['rmse_axis_first'])} | {_g(p['rmse_axis_last'])} |")
         lines.append("")
     lines += ["## Plots", ""]

@@ -163,17 +163,71 @@ def _rank(scored: Sequence[tuple[dict[str, Any], dict[str, Any]]], tolerance: fl
                   else (1, -f1[i], rmse(scored[i][1]), i)) + failed
 
 
+def _score_one(cls: type[Detector], cfg: dict[str, Any], half_a: Chunk, half_b: Chunk, radius: float,
+               threads: int | None) -> dict[str, Any]:
+    try:
+        det = cls(**cfg)
+        det.set_threads(threads)
+        return score_config(det, half_a, half_b, radius)
+    except Exception as exc:  # an invalid combination is skipped, not fatal
+        return {"error": f"{type(exc).__name__}: {exc}"}
+
+
+def _halves_task(half_a: Chunk, half_b: Chunk, threads: int | None) -> None:
+    """In a worker: keep the tune halves (sent once) and the thread budget for the configurations."""
+    from markerbench.running.isolation import worker_state
+
+    if threads is not None:
+        import cv2
+
+        cv2.setNumThreads(int(threads))
+    worker_state()["halves"] = (half_a, half_b)
+
+
+def _config_task(cls: type[Detector], cfg: dict[str, Any], radius: float, threads: int | None) -> dict[str, Any]:
+    """In a worker: one configuration scored on the halves it keeps."""
+    from markerbench.running.isolation import worker_state
+
+    half_a, half_b = worker_state()["halves"]
+    return _score_one(cls, cfg, half_a, half_b, radius, threads)
+
+
 def _score_all(cls: type[Detector], configs: Sequence[dict[str, Any]], half_a: Chunk, half_b: Chunk,
-               radius: float, threads: int | None) -> list[tuple[dict[str, Any], dict[str, Any]]]:
+               radius: float, threads: int | None,
+               isolation: Any = None) -> list[tuple[dict[str, Any], dict[str, Any]]]:
+    """Every configuration scored; in a worker process by default (``isolation``: an Isolation, None =
+    the default), where one that hangs, leaks, panics or exits is a failed configuration and the
+    next gets a fresh worker."""
+    from markerbench.running.isolation import DetectorSpec, Isolation, Worker, WorkerFailure, describe_exception
+
+    isolation = isolation if isolation is not None else Isolation()
+    if not isolation.enabled or isinstance(DetectorSpec.of(cls), str):
+        scored = []
+        for cfg in configs:
+            try:
+                s = _score_one(cls, cfg, half_a, half_b, radius, threads)
+            except KeyboardInterrupt:
+                raise
+            except BaseException as exc:  # SystemExit or a panic: that configuration fails, not the search
+                s = {"error": describe_exception(exc)}
+            scored.append((dict(cfg), s))
+        return scored
+    budget = isolation.budget(samples=len(half_a) + len(half_b))
     scored = []
-    for cfg in configs:
-        try:
-            det = cls(**cfg)
-            det.set_threads(threads)
-            s = score_config(det, half_a, half_b, radius)
-        except Exception as exc:  # an invalid combination is skipped, not fatal
-            s = {"error": f"{type(exc).__name__}: {exc}"}
-        scored.append((dict(cfg), s))
+    worker: Worker | None = None
+    try:
+        for cfg in configs:
+            try:
+                if worker is None or not worker.alive:
+                    worker = Worker(isolation, cls.name)
+                    worker.call(_halves_task, half_a, half_b, threads, budget=budget, what="tuning set-up")
+                s = worker.call(_config_task, cls, cfg, radius, threads, budget=budget, what=f"configuration {cfg}")
+            except WorkerFailure as exc:
+                s = {"error": exc.reason}
+            scored.append((dict(cfg), s))
+    finally:
+        if worker is not None:
+            worker.close()
     return scored
 
 
@@ -205,12 +259,14 @@ def tune(detectors: str | Sequence[str] | None = None, dataset: str = "synthetic
          budget: int = DEFAULT_BUDGET, tune_n: int = DEFAULT_TUNE_N, search_seed: int = 0,
          radius: float = DEFAULT_RADIUS_PX, f1_tolerance: float = DEFAULT_F1_TOLERANCE,
          out: str | Path | None = None, registry: Registry | None = None, dataset_obj: Any = None,
-         progress: Any = None, threads: int | None = None) -> dict[str, Any]:
+         progress: Any = None, threads: int | None = None, isolation: Any = None) -> dict[str, Any]:
     """Search each detector's declared options on the tune split; return (and write) the options doc.
 
     ``detectors``: None/"all" = every non-oracle detector of the dataset's mode that declares
     searchable options. ``dataset_obj`` replaces the registry's dataset (tests wrap it).
-    ``progress``: a callable taking one line of text, or None.
+    ``progress``: a callable taking one line of text, or None. ``isolation``: a
+    ``markerbench.running.isolation.Isolation`` (None: each detector's configurations in a
+    worker process under the default time and memory limits).
     """
     registry = registry or get_registry()
     if not isinstance(budget, (int, np.integer)) or budget < 1:
@@ -252,13 +308,13 @@ def tune(detectors: str | Sequence[str] | None = None, dataset: str = "synthetic
         stage1_n = None
         if len(configs) > keep and len(half_a) >= 4 * STAGE1_MIN:
             qa, qb = _head(half_a, len(half_a) // 4), _head(half_b, len(half_b) // 4)
-            stage1 = _score_all(cls, configs, qa, qb, radius, threads)
+            stage1 = _score_all(cls, configs, qa, qb, radius, threads, isolation)
             order = _rank(stage1, f1_tolerance, position_only, int(qb.has_marker.sum()))
             survivors = [0] + [i for i in order if i != 0][: keep - 1]
             stage1_n = len(qa) + len(qb)
         else:
             survivors = list(range(len(configs)))
-        scored = _score_all(cls, [configs[i] for i in survivors], half_a, half_b, radius, threads)
+        scored = _score_all(cls, [configs[i] for i in survivors], half_a, half_b, radius, threads, isolation)
         k = _rank(scored, f1_tolerance, position_only, n_pos)[0]
         ok_best = "error" not in scored[k][1]
         chosen = cls(**scored[k][0]).config if ok_best else cls().config

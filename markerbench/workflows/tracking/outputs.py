@@ -55,65 +55,81 @@ def write_gif(path: Path, frames: Sequence[np.ndarray], fps: float = 10.0) -> Pa
     return atomic_write_bytes(path, buf.getvalue())
 
 
-def trajectory_plot(path: Path, pose_csv: Path, title: str) -> Path | None:
-    """Estimated against true store translation and rotation per frame."""
+def _euler(rvecs: np.ndarray) -> np.ndarray:
+    """Rodrigues vectors -> RQ-decomposition Euler angles (deg), one row per frame."""
     import cv2
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+
+    return np.array([cv2.RQDecomp3x3(cv2.Rodrigues(rv)[0])[0] for rv in rvecs]).reshape(-1, 3)
+
+
+def trajectory_figure(rows: Sequence[Mapping[str, str]], title: str) -> Any:
+    """Estimated against true store pose per frame: one panel per translation and rotation
+    component (each on its own scale, so the motion shows), then the pose errors. A Figure."""
+    from markerbench.reporting.plots import figure, styled
+    from markerbench.workflows.tracking.pose import rotation_error_deg
+
+    frame = np.array([int(r["frame"]) for r in rows])
+
+    def column(prefix: str) -> np.ndarray:
+        return np.array([[float(r[f"{prefix}_{a}"]) for a in "xyz"] for r in rows])
+
+    est_t, est_rv = column("tvec"), column("rvec")
+    has_true = bool(rows) and rows[0].get("true_tvec_x", "") != ""
+    true_t = column("true_tvec") if has_true else None
+    true_rv = column("true_rvec") if has_true else None
+    with styled():
+        fig = figure(13.0, 9.0)
+        axes = fig.subplots(3, 3, sharex=True)
+        est_r = _euler(est_rv)
+        true_r = _euler(true_rv) if has_true else None
+        for j, a in enumerate("xyz"):
+            for ax, est, true, what, unit, scale in ((axes[0, j], est_t, true_t, f"t{a}", "mm", 1000.0),
+                                                    (axes[1, j], est_r, true_r, f"angle {a}", "deg", 1.0)):
+                ax.plot(frame, est[:, j] * scale, color="#1f77b4", linewidth=1.6, label="estimated", zorder=2)
+                if true is not None:  # on top, dashed, so that it shows where the estimate follows it closely
+                    ax.plot(frame, true[:, j] * scale, color="black", linestyle="--", linewidth=0.9, label="truth",
+                            zorder=3)
+                ax.set_ylabel(f"{what} ({unit})", fontsize=8)
+                ax.set_title(f"store {what}", fontsize=9)
+                ax.grid(True, alpha=0.25)
+        if has_true:
+            axes[2, 0].plot(frame, np.linalg.norm(est_t - true_t, axis=1) * 1000, color="#d62728", linewidth=1.0)
+            axes[2, 1].plot(frame, [rotation_error_deg(e, t) for e, t in zip(est_rv, true_rv)], color="#d62728",
+                            linewidth=1.0)
+        else:
+            for ax in axes[2, :2]:
+                ax.text(0.5, 0.5, "no truth to compare with", ha="center", va="center", transform=ax.transAxes)
+        axes[2, 0].set(title="translation error")
+        axes[2, 0].set_ylabel("‖t estimated − t true‖ (mm)", fontsize=8)
+        axes[2, 1].set(title="rotation error")
+        axes[2, 1].set_ylabel("angle between rotations (deg)", fontsize=8)
+        for ax in axes[2, :2]:
+            ax.title.set_fontsize(9)
+            ax.grid(True, alpha=0.25)
+        for ax in axes[2]:
+            ax.set_xlabel("frame", fontsize=8)
+        key = axes[2, 2]
+        key.set_axis_off()  # the legend's cell: one key for every panel
+        key.legend(*axes[0, 0].get_legend_handles_labels(), loc="center", fontsize=9, frameon=False,
+                   title="camera-from-store pose")
+        fig.suptitle(title, fontsize=11)
+    return fig
+
+
+def trajectory_plot(path: Path, pose_csv: Path, title: str) -> Path | None:
+    """Write :func:`trajectory_figure` of the store's rows of ``pose_csv`` to ``path`` (None: no store rows)."""
+    from markerbench.reporting.plots import render_png
 
     with pose_csv.open() as f:
         rows = [r for r in csv.DictReader(f) if r["body"] == "store"]
     if not rows:
         return None
-    frame = np.array([int(r["frame"]) for r in rows])
-    est_t = np.array([[float(r[f"tvec_{a}"]) for a in "xyz"] for r in rows])
-    has_true = rows[0]["true_tvec_x"] != ""
-    fig = Figure(figsize=(15, 5.5))
-    FigureCanvasAgg(fig)
-    ax_t, ax_r, ax_e = fig.subplots(1, 3)
-
-    def euler(rvecs: np.ndarray) -> np.ndarray:
-        out = []
-        for rv in rvecs:
-            r, _ = cv2.Rodrigues(rv)
-            angles = cv2.RQDecomp3x3(r)[0]
-            out.append(angles)
-        return np.array(out)
-
-    est_r = euler(np.array([[float(r[f"rvec_{a}"]) for a in "xyz"] for r in rows]))
-    for j, axis in enumerate("xyz"):
-        line = ax_t.plot(frame, est_t[:, j] * 1000, label=f"t{axis} estimated")[0]
-        ax_r.plot(frame, est_r[:, j], color=line.get_color(), label=f"angle {axis} estimated")
-    if has_true:
-        true_t = np.array([[float(r[f"true_tvec_{a}"]) for a in "xyz"] for r in rows])
-        true_r = euler(np.array([[float(r[f"true_rvec_{a}"]) for a in "xyz"] for r in rows]))
-        for j, axis in enumerate("xyz"):
-            ax_t.plot(frame, true_t[:, j] * 1000, "k--", linewidth=0.8, label="truth" if j == 0 else None)
-            ax_r.plot(frame, true_r[:, j], "k--", linewidth=0.8, label="truth" if j == 0 else None)
-        from markerbench.workflows.tracking.pose import rotation_error_deg
-
-        est_rv = np.array([[float(r[f"rvec_{a}"]) for a in "xyz"] for r in rows])
-        true_rv = np.array([[float(r[f"true_rvec_{a}"]) for a in "xyz"] for r in rows])
-        ax_e.plot(frame, np.linalg.norm(est_t - true_t, axis=1) * 1000, label="translation error (mm)")
-        ax_e2 = ax_e.twinx()
-        ax_e2.plot(frame, [rotation_error_deg(a, b) for a, b in zip(est_rv, true_rv)], color="tab:red",
-                   linewidth=0.9, label="rotation error (deg)")
-        ax_e2.set_ylabel("rotation error (deg)", color="tab:red")
-    ax_e.set(xlabel="frame", ylabel="translation error (mm)", title="Pose error per frame")
-    ax_t.set(xlabel="frame", ylabel="camera-from-store translation (mm)", title="Store translation")
-    ax_r.set(xlabel="frame", ylabel="camera-from-store rotation, RQ Euler angles (deg)", title="Store rotation")
-    for ax in (ax_t, ax_r, ax_e):
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="upper left")
-    fig.suptitle(title)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90, metadata={"Software": None})
-    return atomic_write_bytes(path, buf.getvalue())
+    return atomic_write_bytes(path, render_png(trajectory_figure(rows, title)))
 
 
 COLUMNS = [("detector", "Detector", "{}"), ("frames", "Frames", "{:d}"), ("f1_per_frame_mean", "F1/frame", "{:.3f}"),
            ("precision", "Precision", "{:.3f}"), ("recall", "Recall", "{:.3f}"), ("mota", "MOTA", "{:.3f}"),
+           ("idf1", "IDF1", "{:.3f}"), ("motp_px", "MOTP px", "{:.3f}"),
            ("id_switches", "ID sw.", "{:d}"), ("fragmentations", "Frag.", "{:d}"), ("rmse_px", "RMSE px", "{:.3f}"),
            ("pose_store_t_mm_median", "Store t err mm (median)", "{:.1f}"),
            ("pose_store_r_deg_median", "Store rot err deg (median)", "{:.2f}"),
@@ -143,7 +159,11 @@ def markdown(doc: Mapping[str, Any]) -> str:
              f"matching radius {cfg['radius_px']} px; threads {doc['environment'].get('threads')}",
              "- Frames/s count the tracker's work only (detector, association, PnP), not frame generation or "
              "decoding; 'full scan' runs the detector on the whole frame every frame over the first "
-             f"{cfg['compare_frames']} frames.", ""]
+             f"{cfg['compare_frames']} frames.",
+             "- Matching (CLEAR-MOT, as py-motmetrics): a true marker keeps the track it was last matched to while "
+             "that track stays within the radius; the rest are paired by a minimum-cost assignment. MOTP is the "
+             "mean distance of matched points (px, lower is better); IDF1 scores the best one-to-one assignment of "
+             "true markers to tracks over the whole sequence.", ""]
     present = [c for c in COLUMNS if any(r.get(c[0]) is not None for r in rows)]
     lines.append("| " + " | ".join(h for _, h, _ in present) + " |")
     lines.append("|" + "|".join("---" if k == "detector" else "---:" for k, _, _ in present) + "|")
@@ -153,6 +173,9 @@ def markdown(doc: Mapping[str, Any]) -> str:
     for r in rows:
         lines.append(f"- {r['detector']}: threshold {r.get('threshold')} ({r.get('threshold_from')}); outputs: "
                      + ", ".join(r.get("outputs", [])))
+        if r.get("true_ids") is False:
+            lines.append(f"- {r['detector']}: the truth has no marker ids, so identities are not scored "
+                         "(ID switches, fragmentations, MOTA, IDF1: —)")
         if r.get("plot"):
             lines.append(f"\n![trajectory {r['detector']}]({r['plot']})\n")
     return "\n".join(lines) + "\n"

@@ -13,7 +13,7 @@ from __future__ import annotations
 import datetime as _dt
 import math
 import sys
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Iterator, Sequence
 
@@ -95,8 +95,13 @@ def track(detectors: str | Sequence[str], source: str, out: str | Path | None = 
           threshold: float | None = None, max_markers: int | None = None, rescan_every: int = 0,
           compare_frames: int = 30, radius: float = 4.0, threads: int | None = None, gif_frames: int = 60,
           progress: bool | None = None, registry: Registry | None = None, seed: int | None = None,
-          options: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
-    """Track markers with each detector over ``source`` (a dataset name or a video file)."""
+          options: dict[str, dict[str, Any]] | None = None, isolation: Any = None) -> dict[str, Any]:
+    """Track markers with each detector over ``source`` (a dataset name or a video file).
+
+    ``isolation``: a ``markerbench.running.isolation.Isolation`` (None: each detector tracks in
+    its own worker process, where hanging, leaking, raising anything, exiting or crashing
+    makes its row ``status: failed`` with the reason while the other detectors track)."""
+    from markerbench.running.isolation import WorkerPool
     import cv2
 
     registry = registry or get_registry()
@@ -128,38 +133,26 @@ def track(detectors: str | Sequence[str], source: str, out: str | Path | None = 
     defaults = ds.detector_options() if ds is not None else {}
     from markerbench.api import _dataset_defaults
 
+    dets = []
     for name in names:
         cls = registry.detector_entry(name).cls
         det = registry.build_detector(name, **{**_dataset_defaults(cls, defaults), **options.get(name, {})})
         if "frame" not in det.modes:
             raise UsageError(f"detector {name!r} has no frame mode; tracking runs frame detectors "
                              f"(e.g. hsmt4ft-frame, shi-tomasi-subpix)")
-        det.set_threads(threads if threads is not None else cv2.getNumThreads())
-        row: dict[str, Any] = {"detector": name, "source": source, "split": split if ds is not None else None,
-                               "roi_size": roi_size, "scene": scene is not None}
-        thr = threshold
-        if thr is None and ds is not None:
-            thr, row["tune_f1"] = tune_threshold(det, ds, tune_n, radius)
-            row["threshold_from"] = f"tune split, {tune_n} frames (frame-mode F1)"
-        elif thr is None:
-            thr = -math.inf
-            max_markers = max_markers or 20
-            row["threshold_from"] = f"no ground truth: the {max_markers} best-scoring detections per scan"
-        row["threshold"] = thr if math.isfinite(thr) else None
-        cfg = TrackerConfig(roi=roi, roi_size=roi_size, gate_px=gate_px, threshold=thr, max_markers=max_markers,
-                            rescan_every=rescan_every)
-        frames = (_dataset_frames(ds, split, n) if ds is not None else video.frames(n))  # type: ignore[union-attr]
-        row.update(_tracking_pass(det, cfg, scene, frames, ds, split, n, radius, out_path, gif_frames, progress))
-        if compare_frames > 0:
-            full = TrackerConfig(**{**asdict(cfg), "roi": False})
-            frames = (_dataset_frames(ds, split, min(n, compare_frames)) if ds is not None
-                      else video.frames(min(n, compare_frames)))  # type: ignore[union-attr]
-            t = _timing_only(det, full, scene, frames)
-            row["fps_full_scan"] = t["fps"]
-            row["fps_full_scan_frames"] = t["frames"]
-            if row.get("fps_tracking"):
-                row["roi_speedup"] = row["fps_tracking"] / t["fps"] if t["fps"] else None
-        rows.append(row)
+        dets.append(det)
+    if threshold is None and ds is None:
+        max_markers = max_markers or 20  # no ground truth: the best-scoring detections per scan
+    job = _TrackJob(ds, video, scene, split, n, tune_n, threshold, radius,
+                    dict(roi=roi, roi_size=roi_size, gate_px=gate_px, max_markers=max_markers,
+                         rescan_every=rescan_every), compare_frames, out_path, gif_frames, progress)
+    with WorkerPool(isolation) as pool:
+        for det in dets:
+            threads_used = threads if threads is not None else cv2.getNumThreads()
+            row: dict[str, Any] = {"detector": det.name, "source": source, "split": split if ds is not None else None,
+                                   "roi_size": roi_size, "scene": scene is not None, "status": "ok", "error": None}
+            row.update(_track_isolated(det, threads_used, job, pool))
+            rows.append(row)
     doc = {"markerbench_version": __version__,
            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
            "environment": environment.collect(threads, [], registry.pm),
@@ -173,6 +166,81 @@ def track(detectors: str | Sequence[str], source: str, out: str | Path | None = 
 
         write_outputs(out_path, doc)
     return doc
+
+
+@dataclass
+class _TrackJob:
+    """What every detector's tracking needs (sent to its worker process)."""
+
+    ds: Any
+    video: Any
+    scene: Scene | None
+    split: str
+    n: int
+    tune_n: int
+    threshold: float | None
+    radius: float
+    tracker: dict[str, Any]  # TrackerConfig keywords but the threshold
+    compare_frames: int
+    out: Path | None
+    gif_frames: int
+    progress: bool | None
+
+    def frames(self, n: int) -> Iterator:
+        return _dataset_frames(self.ds, self.split, n) if self.ds is not None else self.video.frames(n)
+
+    def budget_frames(self) -> int:
+        return self.tune_n + self.n + max(0, self.compare_frames)
+
+
+def _track_detector(det: Any, job: _TrackJob) -> dict[str, Any]:
+    """One detector's threshold (from the tune split), tracking pass and full-scan timing: its row fields."""
+    row: dict[str, Any] = {}
+    thr = job.threshold
+    if thr is None and job.ds is not None:
+        thr, row["tune_f1"] = tune_threshold(det, job.ds, job.tune_n, job.radius)
+        row["threshold_from"] = f"tune split, {job.tune_n} frames (frame-mode F1)"
+    elif thr is None:
+        thr = -math.inf
+        row["threshold_from"] = f"no ground truth: the {job.tracker['max_markers']} best-scoring detections per scan"
+    row["threshold"] = thr if math.isfinite(thr) else None
+    cfg = TrackerConfig(threshold=thr, **job.tracker)
+    row.update(_tracking_pass(det, cfg, job.scene, job.frames(job.n), job.ds, job.split, job.n, job.radius, job.out,
+                              job.gif_frames, job.progress))
+    if job.compare_frames > 0:
+        full = TrackerConfig(**{**asdict(cfg), "roi": False})
+        t = _timing_only(det, full, job.scene, job.frames(min(job.n, job.compare_frames)))
+        row["fps_full_scan"] = t["fps"]
+        row["fps_full_scan_frames"] = t["frames"]
+        if row.get("fps_tracking"):
+            row["roi_speedup"] = row["fps_tracking"] / t["fps"] if t["fps"] else None
+    return row
+
+
+def _track_task(job: _TrackJob) -> dict[str, Any]:
+    """In the detector's worker process: :func:`_track_detector`."""
+    from markerbench.running.isolation import worker_detector
+
+    return _track_detector(worker_detector(), job)
+
+
+def _track_isolated(det: Any, threads: int, job: _TrackJob, pool: Any) -> dict[str, Any]:
+    """``_track_detector`` in ``det``'s worker (or here, isolation off); a failure is the row's status."""
+    from markerbench.running.isolation import WorkerFailure, describe_exception
+
+    try:
+        worker = pool.worker(det, threads, job)
+        if worker is None:
+            det.set_threads(threads)
+            return _track_detector(det, job)
+        return worker.call(_track_task, job, budget=pool.isolation.budget(frames=job.budget_frames()),
+                           what=f"tracking ({job.budget_frames()} frames)")
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # a misbehaving detector fails its row; the others still track
+        pool.release(det)
+        return {"status": "failed", "error": describe_exception(exc),
+                "traceback": exc.traceback_text if isinstance(exc, WorkerFailure) else None}
 
 
 def _bar(total: int, desc: str, enabled: bool | None) -> Any:

@@ -85,6 +85,13 @@ SPECS: dict[str, ModelSpec] = {s.name: s for s in (
               "HSMT4FT (SimpleConv) fine-tuned on synthetic-medium (tint, light gradient) mixed half and half "
               "with synthetic-easy, random mirrors, blur from epoch 5 (beyond the paper); ONNX Runtime",
               dataset="synthetic-medium", init_from="hsmt4ft"),
+    ModelSpec("hsmt4ft-wider-robust", "wider", 3,
+              "HSMT4FT Wider fine-tuned with the flight-test curriculum (blur, noise, glare, low contrast, "
+              "perspective, Bayer and JPEG round trips, hard negatives; beyond the paper); ONNX Runtime",
+              init_from="hsmt4ft-wider"),
+    ModelSpec("hsmt4ft-s2-robust", "s2", 3,
+              "faster HSMT4FT (stride-2 first conv, ~0.23 M MACs) fine-tuned with the flight-test curriculum "
+              "(beyond the paper); ONNX Runtime", init_from="hsmt4ft-s2"),
     ModelSpec("hsmt4ft-narrow", "narrow", 3,
               "faster HSMT4FT (beyond the paper): SimpleConv with 8 instead of 16 middle channels; ONNX Runtime"),
 )}

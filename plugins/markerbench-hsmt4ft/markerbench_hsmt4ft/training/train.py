@@ -184,21 +184,21 @@ def transfer_tied(model: torch.nn.Module, ck: dict[str, Any], src: Path, equivar
 def resolve_init(ref: str, work_root: Path) -> Path:
     """``--init-from``: a checkpoint file, or a model name.
 
-    A model name means the checkpoint behind the SHIPPED model (its manifest's
-    ``training.work``/best.pt, so the weights the ONNX file was exported from), else that
-    model's ``best.pt`` under the work root (a model trained here but not shipped).
+    A model name means that model's ``best.pt`` under the work root (a model trained here),
+    else the checkpoint behind the SHIPPED model (its manifest's ``training.work``/best.pt,
+    the weights its ONNX file was exported from).
     """
     p = Path(ref)
     if p.is_file():
         return p
     if ref in SPECS:
-        shipped = _shipped_checkpoint(ref)
-        if shipped is not None:
-            return shipped
         cand = work_root / ref / "best.pt"
         if cand.is_file():
             return cand
-        raise FileNotFoundError(f"--init-from {ref}: no shipped checkpoint and {cand} not found; train {ref} first")
+        shipped = _shipped_checkpoint(ref)
+        if shipped is not None:
+            return shipped
+        raise FileNotFoundError(f"--init-from {ref}: {cand} not found and no shipped checkpoint; train {ref} first")
     raise FileNotFoundError(f"--init-from {ref}: not a checkpoint file nor a model name")
 
 
