@@ -33,7 +33,7 @@ from .subpix_refine import DEFAULT_MAX_SHIFT, DEFAULT_MIN_SCORE, SubpixRefinedDe
 
 #: CNNs served with saddle-point refinement, as ``NAME-saddle``: the fast one, and the
 #: most accurate single-pass one (whose better seeds and scores matter on hard data).
-SADDLE_MODELS = ("hsmt4ft-s2", "hsmt4ft-wider")
+SADDLE_MODELS = ("hsmt4ft-s2", "hsmt4ft-wider", "hsmt4ft-s2-robust", "hsmt4ft-wider-robust")
 
 SADDLE_OPTIONS: dict[str, Option] = {
     "sigma": Option(DEFAULT_SIGMA, "Gaussian smoothing of the patch before the fit, px (0 = none; the toolkit's "

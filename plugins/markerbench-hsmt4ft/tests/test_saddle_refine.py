@@ -62,7 +62,7 @@ def test_only_trusted_refinements_of_patches_scored_as_markers_move_the_point():
 
 def test_no_model_file_no_detector(tmp_path):
     assert shipped_saddle_detectors(tmp_path) == []
-    assert set(SADDLE_MODELS) == {"hsmt4ft-s2", "hsmt4ft-wider"}
+    assert set(SADDLE_MODELS) == {"hsmt4ft-s2", "hsmt4ft-wider", "hsmt4ft-s2-robust", "hsmt4ft-wider-robust"}
 
 
 @needs_s2
