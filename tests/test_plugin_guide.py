@@ -59,7 +59,7 @@ def test_readme_names_both_files_of_the_plugin() -> None:
     assert "pyproject.toml" in files and any(p.endswith(".py") for p in files), sorted(files)
 
 
-@pytest.mark.slow  # a pip install and five commands in fresh interpreters: about 40 s
+# Not marked slow: it is what keeps the README's plugin guide true (a pip install and five commands, ~40 s).
 def test_the_readme_plugin_installs_lists_checks_runs_and_tunes(tmp_path: Path) -> None:
     tomllib = pytest.importorskip("tomllib")  # Python 3.11+
     blocks = guide_blocks(README.read_text(encoding="utf-8"))

@@ -8,8 +8,12 @@ documented with its array shapes and follows markerbench's coordinate convention
   many seeds per image) to the saddle point of a locally fitted quadratic.
 - :func:`saddle_refine_points`: the same for many seeds in one image (a frame).
 - :func:`gaussian_smooth`: the separable Gaussian blur the refiner uses, for a stack.
+- :func:`render_batch` and :class:`MarkerParams`: the exact box-filter renderer of the
+  synthetic datasets, for plugins that render their own test or training markers.
 """
 
+from markerbench.datasets.synthetic.geometry import MarkerParams
+from markerbench.datasets.synthetic.render import render_batch
 from markerbench.toolkit.saddle import SaddleResult, gaussian_smooth, saddle_refine, saddle_refine_points
 
-__all__ = ["SaddleResult", "gaussian_smooth", "saddle_refine", "saddle_refine_points"]
+__all__ = ["MarkerParams", "SaddleResult", "gaussian_smooth", "render_batch", "saddle_refine", "saddle_refine_points"]

@@ -40,6 +40,11 @@ from markerbench.scoring import table
 
 #: Every numeric metric whose delta is shown: the metric table's compared metrics, the threshold and FPS.
 METRICS = (*table.compared(), "threshold", "fps_single", "fps_batch")
+
+
+def compared_metrics() -> tuple[str, ...]:
+    """The metrics whose deltas are shown, read from the table at call time (so a metric added later counts)."""
+    return (*table.compared(), "threshold", "fps_single", "fps_batch")
 FPS_KEYS = ("fps_single", "fps_batch")
 #: The throughput the gate compares by default: the one run's table gives as "x base".
 GATED_FPS_KEYS = ("fps_batch",)
@@ -405,7 +410,7 @@ def compare(base: Mapping[str, Any], new: Mapping[str, Any], tol: Tolerances | N
         rc = RowComparison(*key, oracle=bool(n.get("oracle") or b.get("oracle")),
                            base_status=b.get("status"), new_status=n.get("status"))
         rc.config = _row_config(b, n)
-        for m in METRICS:
+        for m in compared_metrics():
             bv, nv = _num(b.get(m)), _num(n.get(m))
             rc.deltas[m] = (bv, nv, nv - bv if bv is not None and nv is not None else None)
         if b.get("status") == "ok" and n.get("status") != "ok":

@@ -35,7 +35,12 @@ def add_commands(subparsers: Any) -> None:
     models = ", ".join(SPECS)
     t = subparsers.add_parser(
         "train", help="train an HSMT4FT-family CNN (needs the hsmt4ft plugin's train extra)",
-        description=f"Train one of: {models}. Resumable: checkpoints go to --work; rerun with --resume.")
+        description=f"Train one of: {models}. Resumable: checkpoints go to --work; rerun with --resume.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n"
+               "  markerbench train hsmt4ft --epochs 100 --threads 2\n"
+               "  markerbench train hsmt4ft-wider --precision bf16 --curriculum flight-test --time-limit-minutes 60\n"
+               "  markerbench train hsmt4ft --resume")
     t.add_argument("model", choices=list(SPECS), metavar="MODEL", help=f"one of: {models}")
     t.add_argument("--dataset", default=None, help="training dataset (default: the model's; synthetic-easy, "
                                                    "synthetic-bayer for mixed-centroid-bayer)")
@@ -94,7 +99,12 @@ def add_commands(subparsers: Any) -> None:
 
     e = subparsers.add_parser(
         "export", help="export a trained HSMT4FT-family CNN to ONNX (+ fp16/int8), verify, evaluate, write manifest",
-        description="Writes markerbench_hsmt4ft/models/MODEL.onnx and MODEL.json (and -fp16 / -int8 variants).")
+        description="Writes markerbench_hsmt4ft/models/MODEL.onnx and MODEL.json (and -fp16 / -int8 variants).",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n"
+               "  markerbench export hsmt4ft\n"
+               "  markerbench export hsmt4ft-wider --fp16 --int8 --threads 2\n"
+               "  markerbench export mixed-centroid --frame")
     e.add_argument("model", choices=list(SPECS), metavar="MODEL", help=f"one of: {models}")
     e.add_argument("--work", default=None, help="the training work folder (default .markerbench-cache/train/MODEL/)")
     e.add_argument("--models-dir", default=None, help="where to write the .onnx/.json (default: the plugin's models/)")
