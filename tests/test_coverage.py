@@ -72,12 +72,14 @@ def test_low_recall_precise_row_is_not_bolded_best_or_called_better(run):
 def test_common_subset_rmse_is_over_the_same_samples(run):
     res, _ = run
     few, st = _row(res, "few-but-precise"), _row(res, "shi-tomasi")
-    assert few["n_common"] == st["n_common"] > 0
-    assert few["n_common"] <= min(few["n_tp"], st["n_tp"])
-    # On the same samples shi-tomasi's whole-pixel error still dominates.
-    assert few["rmse_axis_common_px"] < st["rmse_axis_common_px"]
     doc = json.loads((run[1] / "results.json").read_text())
-    assert doc["coverage"]["datasets"][0]["n_common"] == few["n_common"]
+    cov = doc["coverage"]["datasets"][0]
+    # The low-recall row does not define the common set (it would shrink it to what it found) ...
+    assert cov["rows_in_common"] == ["shi-tomasi"] and cov["rows_left_out"] == ["few-but-precise"]
+    assert st["n_common"] == cov["n_common"] == st["n_tp"]
+    # ... and is scored on the common positives it matched.
+    assert 0 < few["n_common"] <= min(few["n_tp"], st["n_common"])
+    assert few["rmse_axis_common_px"] < st["rmse_axis_common_px"]
 
 
 def _pred(dx: np.ndarray, dy: np.ndarray) -> PatchPredictions:

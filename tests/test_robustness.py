@@ -29,7 +29,7 @@ def test_robustness_runs_each_condition_and_names_the_best(tmp_path):
         assert rows["shi-tomasi"]["n_common"] == rows["corner-subpix"]["n_common"] == c["n_common"] > 0
         best = min(rows.values(), key=lambda r: r["rmse_axis_common_px"])
         assert c["sentence"].startswith(f"At {c['label']}, {best['detector']} is the most accurate")
-        assert "paired on" in c["sentence"]
+        assert "samples both matched it is" in c["sentence"] and "95 % CI" in c["sentence"]
         assert ("same winner as on the easy set" in c["sentence"]) == (best["detector"] == "corner-subpix")
         assert (tmp_path / "robustness" / rb.Condition(c["label"], c["dataset"], c["options"]).slug
                 / "results.json").exists()

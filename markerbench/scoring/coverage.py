@@ -5,7 +5,9 @@ the easy markers looks precise. After the rows are scored, this module adds, per
 dataset and split, from the predictions cache:
 
 * ``rmse_axis_common_px`` / ``n_common``: rmse_axis over the positives that every ok,
-  non-oracle row matched (the same samples for every row);
+  non-oracle row matched (the same samples for every row), rows of low recall (below) left
+  out of the set, since one row that finds almost nothing would empty it; those rows, and
+  oracles, are scored on the common positives they matched;
 * ``low_recall``: the row's recall is far below the best recall among the rows compared
   (below ``LOW_RECALL_SHARE`` of it), so it is never marked best on an error metric;
 * ``crlb_axis_px`` and ``efficiency``: where the dataset knows its renderer and noise
@@ -133,7 +135,9 @@ def add_coverage(doc: dict[str, Any], pred_dir: str | Path | None, dataset: Any 
         heads, head_hits, n_common = _common_subset(members, radius, head_n)
         entry: dict[str, Any] = {"dataset": name, "split": split, "n_common": n_common,
                                  "rows_in_common": [display_name(str(r["detector"]), r.get("variant"))
-                                                    for r, _ in members if not r.get("oracle")]}
+                                                    for r, _ in members if _in_common(r)],
+                                 "rows_left_out": [display_name(str(r["detector"]), r.get("variant"))
+                                                   for r, _ in members if not _in_common(r)]}
         bound = _bounds(dataset, name, split, heads[0])
         if bound is not None:
             _add_efficiency([(r, rec, hit) for (r, _), rec, hit in zip(members, heads, head_hits)], bound, entry)
@@ -150,7 +154,9 @@ def _common_subset(members: list[tuple[dict, CacheReader]], radius: float, head_
     Returns the first ``head_n`` records (head_n,) of each member, their hits (head_n,) bool
     (the efficiency's samples) and the size of the common subset.
     """
-    fair = [not r.get("oracle") for r, _ in members]
+    # The common set is over the fair rows that found most markers: one row that finds almost
+    # nothing (a network outside its training conditions) would otherwise empty it for all.
+    fair = [_in_common(r) for r, _ in members]
     sq = np.zeros(len(members))  # sum of dx^2 + dy^2 over each member's common samples
     count = np.zeros(len(members), dtype=np.int64)
     n_common = 0
@@ -162,8 +168,8 @@ def _common_subset(members: list[tuple[dict, CacheReader]], radius: float, head_
         common = np.logical_and.reduce(fair_hits) if fair_hits else np.zeros(len(recs[0]), bool)
         n_common += int(common.sum())
         for j, ((r, _), rec, hit) in enumerate(zip(members, recs, hits)):
-            # An oracle row is scored on the common positives it matched too (it may miss some).
-            mask = common & hit if r.get("oracle") else common
+            # A row outside the set (oracle, low recall) is scored on the common positives it matched.
+            mask = common if fair[j] else common & hit
             dx, dy = rec["x"][mask] - rec["gt_x"][mask], rec["y"][mask] - rec["gt_y"][mask]
             sq[j] += float(np.sum(dx * dx) + np.sum(dy * dy))
             count[j] += int(mask.sum())
@@ -177,6 +183,11 @@ def _common_subset(members: list[tuple[dict, CacheReader]], radius: float, head_
     cat = [np.concatenate(h) if h else np.zeros(0, members[0][1].dtype) for h in heads]
     cat_hits = [np.concatenate(h) if h else np.zeros(0, bool) for h in head_hits]
     return cat, cat_hits, n_common
+
+
+def _in_common(row: Mapping[str, Any]) -> bool:
+    """Whether ``row`` defines the common subset: ok, not an oracle, and not low-recall."""
+    return not row.get("oracle") and not row.get("low_recall")
 
 
 def _mark_low_recall(rows: list[dict[str, Any]]) -> None:

@@ -118,13 +118,17 @@ def sentence(label: str, doc: Mapping[str, Any], easy_best: str | None) -> str:
     if len(rows) > 1:
         second = rows[1]
         cmp_ = _pair(doc, _name(best), _name(second))
-        gap = second["rmse_axis_common_px"] - best["rmse_axis_common_px"]
-        text += f", {gap:.4f} px below {_name(second)}"
         if cmp_ is not None:
-            lo, hi = sorted(abs(x) / math.sqrt(2) for x in cmp_["ci"])
+            # The pair's own comparison, on the samples both matched: rmse_px (Euclidean) -> per axis.
+            sign = 1.0 if cmp_["a"] == _name(best) else -1.0  # delta and ci are A - B
+            gap = -sign * cmp_["delta"] / math.sqrt(2)
+            lo, hi = sorted(-sign * x / math.sqrt(2) for x in cmp_["ci"])
             verdict = "a real difference" if cmp_.get("winner") else "inside the noise"
-            text += (f" (paired on {cmp_.get('n_both', 0):,} samples both matched: 95 % CI of the per-axis gap "
-                     f"{lo:.4f}-{hi:.4f} px, {verdict})")
+            text += (f"; against {_name(second)} on the {cmp_.get('n_both', 0):,} samples both matched it is "
+                     f"{gap:.4f} px per axis lower (95 % CI {lo:.4f} to {hi:.4f} px, {verdict})")
+        else:
+            gap = second["rmse_axis_common_px"] - best["rmse_axis_common_px"]
+            text += f", {gap:.4f} px below {_name(second)} on the common positives"
     if easy_best:
         text += ("; the same winner as on the easy set" if _name(best) == easy_best
                  else f"; the easy-set winner was {easy_best}")
