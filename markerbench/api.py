@@ -334,8 +334,10 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         # Intervals and error analysis resample the patch predictions cache; frame rows
         # carry average precision and a PR curve instead.
         doc["bootstrap"] = {"resamples": 0, "skipped": "frame mode: no bootstrap intervals yet"}
-        coverage.add_coverage(doc, None)  # warnings and the low-recall rule; no patch cache to pair on
-        doc["coverage"]["skipped"] = "frame mode: common-subset RMSE and efficiency are computed for patch runs"
+        # Warnings, the low-recall rule and the common-subset RMSE over the true points every
+        # fair row matched (from the frame caches); no Cramér–Rao bound or paired bootstrap yet.
+        coverage.add_coverage(doc, work_dir / "predictions")
+        doc["coverage"]["note"] = "frame mode: no Cramér–Rao bound or paired bootstrap comparisons yet"
         doc["protocol"].update(fairness.extra_protocol_notes(doc))
     else:
         fairness.finish(doc, work_dir, ds, bootstrap, bootstrap_seed,  # intervals, coverage, error analysis, notes

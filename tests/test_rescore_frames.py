@@ -38,3 +38,18 @@ def test_frame_rescore_without_cache_names_the_file(tmp_path):
     cache.unlink()
     with pytest.raises(markerbench.errors.UsageError, match="predictions cache missing"):
         rescore(tmp_path)
+
+
+def test_frame_rows_get_a_common_subset_rmse_over_the_same_true_points(tmp_path):
+    res = markerbench.run(detectors="shi-tomasi-subpix,harris-subpix", dataset="secchi-frames", n=4, tune_n=3,
+                          fps=False, out=tmp_path, progress=False)
+    a, b = res.rows
+    cov = res.doc["coverage"]["datasets"]
+    (entry,) = [d for d in cov if d["dataset"] == "secchi-frames"]
+    in_common = set(entry["rows_in_common"])
+    for r in (a, b):
+        assert r["rmse_axis_common_px"] is not None
+        # A row in the common set is scored on exactly the common true points; one left out, on part of them.
+        assert (r["n_common"] == entry["n_common"]) if r["detector"] in in_common else (r["n_common"] <= entry["n_common"])
+        assert r["n_common"] <= r["n_tp"]
+    assert 0 < entry["n_common"] <= min(a["n_tp"], b["n_tp"])

@@ -142,6 +142,7 @@ def add_coverage(doc: dict[str, Any], pred_dir: str | Path | None, dataset: Any 
         if bound is not None:
             _add_efficiency([(r, rec, hit) for (r, _), rec, hit in zip(members, heads, head_hits)], bound, entry)
         datasets.append(entry)
+    datasets += _frame_common_subsets(rows, Path(pred_dir), radius)
     info["datasets"] = datasets
     doc["coverage"] = info
     return doc
@@ -258,3 +259,73 @@ def _add_efficiency(members: list[tuple[dict, np.ndarray, np.ndarray]], bound: n
         r["crlb_axis_px"] = _rms_axis(bound[ok])
         rmse = _axis_rmse(rec, ok)
         r["efficiency"] = (r["crlb_axis_px"] / rmse) if rmse and r["crlb_axis_px"] is not None else None
+
+
+# ----------------------------------------------------------------------------- frame mode
+
+
+def _truth_errors(frames: list[Any], threshold: float | None, radius: float) -> np.ndarray:
+    """(M, 2) prediction - truth for every true point of ``frames`` (in order), NaN where unmatched.
+
+    The run's matching at the row's threshold (frame_metrics.match_frame): detections in
+    descending score each take the nearest unmatched true point within the radius, by id
+    where both sides carry ids. Detections under the threshold never match, and greedy
+    matching in score order gives the same matches with or without them.
+    """
+    out = []
+    thr = -math.inf if threshold is None else float(threshold)
+    for f in frames:
+        m = len(f.true_xy)
+        err = np.full((m, 2), np.nan)
+        keep = np.asarray(f.score) >= thr
+        xy, score = np.asarray(f.pred_xy)[keep], np.asarray(f.score)[keep]
+        ids = None if f.pred_ids is None else np.asarray(f.pred_ids)[keep]
+        if len(xy) and m:
+            d = xy[:, None, :] - np.asarray(f.true_xy)[None, :, :]
+            dist = np.hypot(d[..., 0], d[..., 1])
+            dist[dist > radius] = np.inf
+            if ids is not None and f.true_ids is not None:
+                dist[ids[:, None] != np.asarray(f.true_ids)[None, :]] = np.inf
+            taken = np.zeros(m, dtype=bool)
+            for i in np.argsort(-score, kind="stable"):
+                row = np.where(taken, np.inf, dist[i])
+                j = int(np.argmin(row))
+                if math.isfinite(row[j]):
+                    taken[j] = True
+                    err[j] = d[i, j]
+        out.append(err)
+    return np.concatenate(out) if out else np.zeros((0, 2))
+
+
+def _frame_common_subsets(rows: list[dict[str, Any]], pred_dir: Path, radius: float) -> list[dict[str, Any]]:
+    """rmse_axis_common_px / n_common for frame rows: over the true points every in-common row matched."""
+    from markerbench.running.predictions import frame_cache_name, read_frame_cache
+
+    groups: dict[tuple, list[tuple[dict, np.ndarray]]] = {}
+    for r in rows:
+        if r.get("status") != "ok" or r.get("mode") != "frame":
+            continue
+        path = pred_dir / frame_cache_name(row_key(r), str(r["dataset"]), str(r["split"]))
+        if not path.exists():
+            continue
+        frames = read_frame_cache(path)
+        # Rows scored against another ground-truth set (chessboard vs marker corners) are compared apart.
+        key = (r["dataset"], r["split"], r.get("target"), tuple(f.index for f in frames),
+               sum(len(f.true_xy) for f in frames))
+        groups.setdefault(key, []).append((r, _truth_errors(frames, r.get("threshold"), radius)))
+    out = []
+    for (name, split, target, _, _), members in groups.items():
+        inside = [_in_common(r) for r, _ in members]
+        matched = [np.all(np.isfinite(e), axis=1) for _, e in members]
+        fair = [m for m, f in zip(matched, inside) if f]
+        common = np.logical_and.reduce(fair) if fair else np.zeros(len(matched[0]), bool)
+        for (r, e), hit, f in zip(members, matched, inside):
+            mask = common if f else common & hit
+            r["rmse_axis_common_px"] = float(math.sqrt(np.mean(e[mask] ** 2))) if mask.any() else None
+            r["n_common"] = int(mask.sum())
+        out.append({"dataset": name, "split": split, "target": target, "n_common": int(common.sum()),
+                    "rows_in_common": [display_name(str(r["detector"]), r.get("variant"))
+                                       for (r, _), f in zip(members, inside) if f],
+                    "rows_left_out": [display_name(str(r["detector"]), r.get("variant"))
+                                      for (r, _), f in zip(members, inside) if not f]})
+    return out
