@@ -148,8 +148,11 @@ def _interrupted_run(tmp_path: Path, detectors: str, *flags: str) -> tuple[int, 
               "misbehaving_plugins.MisbehavingPlugin()], load_entrypoints=False)); "
               "from markerbench.commands.cli import main; sys.exit(main(sys.argv[2:]))")
     env = {**os.environ, misbehaving_plugins.STARTED_ENV: str(started)}
+    # A child of a shell's background job inherits SIGINT ignored (and Python then never raises
+    # KeyboardInterrupt): give it the default disposition, as a terminal's Ctrl-C would find it.
     proc = subprocess.Popen([sys.executable, "-c", script, str(TESTS), "run", "--detectors", detectors,
-                             *SMALL, *flags, "--out", str(out)], env=env, stderr=subprocess.PIPE, text=True)
+                             *SMALL, *flags, "--out", str(out)], env=env, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 60
         while not started.exists():  # hangs is in its tune pass, steady done
