@@ -8,10 +8,9 @@ Run from the repository root, on a quiet machine:
 For each detector, in one process: ``detect_batch`` images/s on the first ``--n``
 synthetic-easy test patches (the runner's timing chunk) with
 
-* ``intra-op``: one session with ``--threads`` intra-op threads, one run at a time (the
-  plugin's behaviour before data-parallel workers);
+* ``intra-op``: one session with ``--threads`` intra-op threads, one run at a time;
 * ``data-parallel``: one 1-thread session run concurrently by ``--threads`` workers on
-  shares of the batch (the plugin's default now, ``data_parallel = True``);
+  shares of the batch (the plugin's default, ``data_parallel = True``);
 
 for the ``NAME-subpix`` hybrids also ``dp unfused``: the network over all workers, then the
 cornerSubPix refinement over all workers (two fan-outs per batch) instead of each worker
