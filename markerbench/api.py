@@ -172,7 +172,7 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         bootstrap: int = 1000, bootstrap_seed: int = 0,
         dataset_options: Mapping[str, Any] | None = None, timing: str = "interleaved",
         baseline: str | None = None, in_process: bool = False, time_limit: float | None = None,
-        memory_limit: int | None = DEFAULT_MEMORY_LIMIT_MIB) -> Results:
+        memory_limit: int | None = DEFAULT_MEMORY_LIMIT_MIB, detector_figures: bool = True) -> Results:
     """Run detectors on a dataset split and return the results (written to ``out`` if given).
 
     Args:
@@ -206,6 +206,8 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
             SystemExit), exiting or crashing fails only its row.
         time_limit: seconds one pass of one detector may take (None: 120 s + 20 ms per sample,
             5 s per frame); memory_limit: MiB of resident memory its worker may use (None: no cap).
+        detector_figures: draw the per-detector bias maps and failure galleries (False: the
+            report's tables and summary plots only, for runs that are read as part of a summary).
 
     Ctrl-C stops the detector that is running; the rows finished so far are kept (and written),
     the others have status "interrupted" (``markerbench run`` then exits 130).
@@ -322,7 +324,7 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
                    "radius_px": radius, "timing_n": timing_n, "repeats": repeats, "timing": timing,
                    "baseline_detector": baseline, "chunk_size": chunk_size,
                    "executor": ex.name, "address": address, "dataset_options": dict(dataset_options or {}),
-                   "dataset_detector_options": dataset_defaults},
+                   "dataset_detector_options": dataset_defaults, "detector_figures": bool(detector_figures)},
         "datasets": [ds.describe()],
         "protocol": {**protocol_notes(settings, ds.name, ds.mode),
                      "where_measured": f"accuracy: {where}; timing: {TIMING_WHERE} (after every accuracy pass)"},

@@ -31,10 +31,19 @@ def test_robustness_runs_each_condition_and_names_the_best(tmp_path):
         assert c["sentence"].startswith(f"At {c['label']}, {best['detector']} is the most accurate")
         assert "samples both matched it is" in c["sentence"] and "95 % CI" in c["sentence"]
         assert ("same winner as on the easy set" in c["sentence"]) == (best["detector"] == "corner-subpix")
-        assert (tmp_path / "robustness" / rb.Condition(c["label"], c["dataset"], c["options"]).slug
-                / "results.json").exists()
+        point = tmp_path / "robustness" / rb.Condition(c["label"], c["dataset"], c["options"]).slug
+        assert (point / "results.json").exists()
+        # A point's folder keeps its tables and summary plots; the per-detector figures are left out.
+        plots = {p.name for p in (point / "plots").iterdir()}
+        assert any(name.startswith("error_vs_") for name in plots)
+        assert not any(name.startswith(("bias_map_", "failures_")) for name in plots)
+        assert "bias maps and failure galleries were not drawn" in (point / "report.md").read_text()
     md = (tmp_path / "robustness.md").read_text()
     assert "| shi-tomasi |" in md and "blur σ 2 px" in md
+    # The efficiency table: one number per detector and condition, from the rows' own efficiency.
+    eff = md.split("Efficiency:")[1].split("| condition |")[0]
+    want = next(r for r in summary["conditions"][0]["rows"] if r["detector"] == "corner-subpix")["efficiency"]
+    assert want is not None and f"| corner-subpix | {want:.3f} |" in eff
     assert json.loads((tmp_path / "robustness.json").read_text())["n"] == 300
 
 

@@ -18,10 +18,13 @@ from markerbench.reporting import fmt
 from markerbench.reporting.plots import (Plot, coincidence_note, coincident_lines, figure, legend_outside, line_kw,
                                          log_scale, note_below, render_png, run_styles, spread, styled)
 from markerbench.reporting.style import CONTEXT, MARKERS, PALETTE, Group, Style
-from markerbench.reporting.tables import Cell, Table, detector_label, is_ok, result_rows, row_classes
+from markerbench.reporting.tables import (Cell, Table, detector_label, is_frame_run, is_ok, result_rows,
+                                          row_classes)
 
 CI_NOTE = ("Brackets: 95 % bootstrap interval (test samples resampled, stratified by class; thresholds and options "
            "fixed). FPS: median over repeats (IQR).")
+FRAME_CI_NOTE = ("Brackets: 95 % bootstrap interval (test frames resampled, each with all its true points and "
+                 "detections; thresholds and options fixed). FPS: median over repeats (IQR).")
 COMPARE_NOTE = ("Paired bootstrap on the same resampled samples: Δ = A − B; a difference whose 95 % interval "
                 "contains 0 is inside the noise, not a win. Oracle rows are not compared; no correction for "
                 "multiple comparisons.")
@@ -45,7 +48,9 @@ def ci_table(results: Mapping[str, Any]) -> Table:
     """Every ok row's metrics with their 95 % intervals."""
     cols = ["Detector", "RMSE px (Euclid.)", "RMSE px (per-axis)", "Median px", "Precision", "Recall", "F1",
             "FPS single", "FPS batch"]
-    t = Table(columns=cols, align=["l"] + ["r"] * (len(cols) - 1), col_classes=[""] * len(cols), notes=[CI_NOTE])
+    frames = is_frame_run(results)  # frames, not true points, are the resampling unit there
+    t = Table(columns=cols, align=["l"] + ["r"] * (len(cols) - 1), col_classes=[""] * len(cols),
+              notes=[FRAME_CI_NOTE if frames else CI_NOTE])
     for r in result_rows(results):
         if not is_ok(r):
             continue
@@ -120,18 +125,22 @@ def tuned_table(results: Mapping[str, Any]) -> Table:
 
 
 def comparisons_table(results: Mapping[str, Any]) -> Table:
-    cols = ["Metric", "A", "B", "A value", "B value", "Δ = A − B", "95 % CI", "P(A better)", "Verdict"]
-    t = Table(columns=cols, align=["l", "l", "l", "r", "r", "r", "r", "r", "l"], col_classes=[""] * len(cols),
+    cols = ["Metric", "A", "B", "A value", "B value", "Δ = A − B", "95 % CI", "P(A better)", "Verdict",
+            "Compared on"]
+    t = Table(columns=cols, align=["l", "l", "l", "r", "r", "r", "r", "r", "l", "r"], col_classes=[""] * len(cols),
               notes=[COMPARE_NOTE])
     for c in results.get("comparisons") or []:
         f = fmt.rmse if c.get("metric", "").startswith("rmse") else fmt.ratio
-        verdict = {"A better": f"{c['a']} better", "B better": f"{c['b']} better"}.get(c.get("verdict"),
-                                                                                        "inside the noise")
+        # Other verdicts ("not called: low recall") are shown as they are, never as noise.
+        verdict = {"A better": f"{c['a']} better", "B better": f"{c['b']} better"}.get(
+            c.get("verdict"), str(c.get("verdict") or "inside the noise"))
+        # RMSE is paired over what both rows matched: say how many (samples, or true points in frame mode).
+        on = f"{c['n_both']:,} {c.get('on') or 'both matched'}" if isinstance(c.get("n_both"), int) else fmt.DASH
         t.rows.append([Cell(str(c.get("metric"))), Cell(str(c.get("a"))), Cell(str(c.get("b"))),
                        Cell(f(c.get("a_value"))), Cell(f(c.get("b_value"))), Cell(f"{c['delta'] + 0.0:+.4f}"),
                        Cell(f"[{c['ci'][0] + 0.0:+.4f}, {c['ci'][1] + 0.0:+.4f}]"),
                        Cell(fmt.ratio(c.get("p_a_better"))),
-                       Cell(verdict, bold=c.get("verdict") != "inside the noise")])
+                       Cell(verdict, bold=c.get("verdict") in ("A better", "B better")), Cell(on)])
         t.row_classes.append([])
     return t
 
@@ -250,11 +259,18 @@ def analysis_plots(out_dir: str | Path, results: Mapping[str, Any]) -> list[Plot
     plots = []
     for name, var in (summary.get("variables") or {}).items():
         plots.append(_error_vs(name, var, rows, arrays, note, results))
+    if not detector_figures(results):
+        return plots
     for r in rows:
         plots.append(_bias_map(r, arrays, summary.get("phase_bins", 8)))
     for r in rows:
         plots.append(_failures(r, arrays, results))
     return plots
+
+
+def detector_figures(results: Mapping[str, Any]) -> bool:
+    """Whether the run asked for per-detector bias maps and failure galleries (runs before the option: yes)."""
+    return bool((results.get("config") or {}).get("detector_figures", True))
 
 
 def _safe(key: str) -> str:
@@ -396,7 +412,7 @@ def _bias_map(r: Mapping[str, Any], arrays: Mapping[str, np.ndarray], bins: int)
         a3.grid(True, alpha=0.3)
         a3.legend(fontsize=7)
         fig.suptitle(f"{r['label']}: bias vs sub-pixel position ({int(count.sum()):,} true positives)", fontsize=10)
-        fig.tight_layout()
+        fig.subplots_adjust(left=0.05, right=0.98, bottom=0.13, top=0.86, wspace=0.35)
         png = render_png(fig)
     return Plot(f"plots/bias_map_{_safe(r['key'])}.png", f"Bias map: {r['label']}",
                 "Mean signed error of the true positives against the fractional part of the true position "
@@ -407,39 +423,54 @@ def _bias_map(r: Mapping[str, Any], arrays: Mapping[str, np.ndarray], bins: int)
 def _failures(r: Mapping[str, Any], arrays: Mapping[str, np.ndarray], results: Mapping[str, Any]) -> Plot:
     p = r["prefix"]
     k = max(len(arrays[f"{p}_pos_index"]), len(arrays[f"{p}_neg_index"]), 1)
+    kinds = ("pos", "neg")
+    shapes = [arrays[f"{p}_{kind}_images"].shape[1:3] for kind in kinds if len(arrays[f"{p}_{kind}_index"])]
+    h, w = shapes[0] if shapes else (24, 24)
+    gap = max(2, w // 6)
+    # One axes showing a tiled mosaic: a grid of 2k small axes cost most of a report's drawing time.
+    mosaic = np.full((2 * h + gap, k * (w + gap) - gap), np.nan)
+    marks: list[tuple[float, float, str]] = []
+    labels: list[tuple[float, float, str]] = []
+    for row_i, kind in enumerate(kinds):
+        imgs = arrays[f"{p}_{kind}_images"]
+        y0 = row_i * (h + gap)
+        if not len(arrays[f"{p}_{kind}_index"]):
+            labels.append((0.0, y0 + (h - 1) / 2, "none" if kind == "neg" else "no positive missed or off"))
+        for j in range(len(arrays[f"{p}_{kind}_index"])):
+            x0 = j * (w + gap)
+            mosaic[y0 : y0 + h, x0 : x0 + w] = imgs[j][:h, :w]
+            gt, pred = arrays[f"{p}_{kind}_gt"][j], arrays[f"{p}_{kind}_pred"][j]
+            if np.all(np.isfinite(gt)):
+                marks.append((x0 + gt[0], y0 + gt[1], "gt"))
+            if np.all(np.isfinite(pred)):
+                marks.append((x0 + pred[0], y0 + pred[1], "pred"))
+            idx = int(arrays[f"{p}_{kind}_index"][j])
+            if kind == "pos":
+                e = float(arrays[f"{p}_pos_err"][j])
+                called = bool(arrays[f"{p}_pos_called"][j])
+                what = "no cand." if not np.isfinite(e) else f"{e:.2f}px" + ("" if called else " rej.")
+            else:
+                what = f"s={float(arrays[f'{p}_neg_score'][j]):.3g}"
+            labels.append((x0 + (w - 1) / 2, y0 - 0.8, f"#{idx} {what}"))
     with styled():
         fig = Figure(figsize=(1.6 * k, 3.8))
-        axes = np.atleast_2d(fig.subplots(2, k, squeeze=False))
-        for row_i, kind in enumerate(("pos", "neg")):
-            imgs = arrays[f"{p}_{kind}_images"]
-            for j in range(k):
-                ax = axes[row_i, j]
-                ax.set_xticks([])
-                ax.set_yticks([])
-                if j >= len(arrays[f"{p}_{kind}_index"]):
-                    ax.axis("off")
-                    continue
-                img = imgs[j]
-                ax.imshow(img, cmap="gray", vmin=0, vmax=255, interpolation="nearest")
-                gt, pred = arrays[f"{p}_{kind}_gt"][j], arrays[f"{p}_{kind}_pred"][j]
-                if np.all(np.isfinite(gt)):
-                    ax.plot(gt[0], gt[1], "+", color="lime", ms=10, mew=2)
-                if np.all(np.isfinite(pred)):
-                    ax.plot(pred[0], pred[1], "x", color="red", ms=8, mew=2)
-                ax.set_xlim(-0.5, img.shape[1] - 0.5)
-                ax.set_ylim(img.shape[0] - 0.5, -0.5)
-                idx = int(arrays[f"{p}_{kind}_index"][j])
-                if kind == "pos":
-                    e = float(arrays[f"{p}_pos_err"][j])
-                    called = bool(arrays[f"{p}_pos_called"][j])
-                    what = "no cand." if not np.isfinite(e) else f"{e:.2f}px" + ("" if called else " rej.")
-                else:
-                    what = f"s={float(arrays[f'{p}_neg_score'][j]):.3g}"
-                ax.set_title(f"#{idx} {what}", fontsize=7)
-        axes[0, 0].set_ylabel("worst positives", fontsize=8)
-        axes[1, 0].set_ylabel("false positives", fontsize=8)
+        ax = fig.add_axes((0.06, 0.04, 0.93, 0.82))
+        ax.imshow(np.ma.masked_invalid(mosaic), cmap="gray", vmin=0, vmax=255, interpolation="nearest")
+        ax.set_facecolor("white")
+        for kind, style in (("gt", dict(marker="+", color="lime", ms=10, mew=2)),
+                            ("pred", dict(marker="x", color="red", ms=8, mew=2))):
+            pts = np.array([(x, y) for x, y, what in marks if what == kind]).reshape(-1, 2)
+            ax.plot(pts[:, 0], pts[:, 1], linestyle="none", **style)
+        for x, y, text in labels:
+            left = x == 0.0  # an empty row's note starts at the left edge
+            ax.text(x, y, text, fontsize=7, ha="left" if left else "center", va="center" if left else "bottom")
+        ax.set_xlim(-0.5, mosaic.shape[1] - 0.5)
+        ax.set_ylim(mosaic.shape[0] - 0.5, -0.5)
+        ax.set_xticks([])
+        ax.set_yticks([(h - 1) / 2, h + gap + (h - 1) / 2], ["worst\npositives", "false\npositives"], fontsize=8)
+        for side in ax.spines.values():
+            side.set_visible(False)
         fig.suptitle(f"{r['label']}: worst failures (green + true, red × predicted)", fontsize=9)
-        fig.tight_layout()
         png = render_png(fig)
     return Plot(f"plots/failures_{_safe(r['key'])}.png", f"Worst failures: {r['label']}",
                 "Top: the positives with the largest error (misses first: far-off, rejected by the threshold "

@@ -66,7 +66,8 @@ def run_robustness(detectors: Sequence[Any], out: str | Path, easy: Mapping[str,
     for cond in conditions:
         res = run(detectors=list(detectors), dataset=cond.dataset, dataset_options=dict(cond.options), n=n,
                   tune_n=tune_n, fps=False, threads=threads, bootstrap=bootstrap, progress=progress,
-                  out=out / "robustness" / cond.slug, command=f"robustness: {cond.label}")
+                  out=out / "robustness" / cond.slug, command=f"robustness: {cond.label}",
+                  detector_figures=False)  # the summary is what is read: per-detector figures cost most of a point
         summary["conditions"].append(summarise(cond, res.doc, easy_best))
     summary["easy_best"] = easy_best
     atomic_write_json(out / "robustness.json", summary)
@@ -161,6 +162,15 @@ def to_markdown(summary: Mapping[str, Any]) -> str:
         for c in conds:
             r = next((x for x in c["rows"] if x["detector"] == name), None)
             cells.append(_cell(r))
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "Efficiency: the Cramér–Rao bound over the RMSE on the same samples (1 = at the physical limit).", "",
+              head, "|---|" + "---:|" * len(conds)]
+    for name in names:
+        cells = []
+        for c in conds:
+            r = next((x for x in c["rows"] if x["detector"] == name), None)
+            e = None if r is None else r.get("efficiency")
+            cells.append("—" if e is None else f"{e:.3f}")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines += ["", "| condition | Cramér–Rao bound px | positives in common |", "|---|---:|---:|"]
     for c in conds:
