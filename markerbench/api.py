@@ -23,7 +23,7 @@ from markerbench.plugins import PluginWarning, Registry, get_registry
 from markerbench.io import RunFolder, aborts_unfinished_folders
 from markerbench.running.predictions import (cache_name, cache_path, check_cache, frame_cache_name, read_chunks,
                                              read_frame_cache, seal_caches)
-from markerbench.scoring import coverage, fairness
+from markerbench.scoring import fairness
 from markerbench.results import SCHEMA, Results, kept_entries, new_run_id, present
 from markerbench.workflows.tuning import with_tuned
 from markerbench.running.variants import row_key
@@ -333,14 +333,11 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
     if tuned_info:
         doc["config"]["options_file"] = tuned_info
     if ds.mode == "frame":
-        # Intervals and error analysis resample the patch predictions cache; frame rows
-        # carry average precision and a PR curve instead.
-        doc["bootstrap"] = {"resamples": 0, "skipped": "frame mode: no bootstrap intervals yet"}
-        # Warnings, the low-recall rule and the common-subset RMSE over the true points every
-        # fair row matched (from the frame caches); no Cramér–Rao bound or paired bootstrap yet.
-        coverage.add_coverage(doc, work_dir / "predictions")
-        doc["coverage"]["note"] = "frame mode: no Cramér–Rao bound or paired bootstrap comparisons yet"
-        doc["protocol"].update(fairness.extra_protocol_notes(doc))
+        # Intervals and paired comparisons with frames as the resampling unit (scoring/frame_uncertainty.py),
+        # warnings, the low-recall rule and the common-subset RMSE; the error analysis reads patch caches only.
+        fairness.finish(doc, work_dir, ds, bootstrap, bootstrap_seed, analysis_samples=0,
+                        progress=fairness.stderr_progress(progress))
+        doc["coverage"]["note"] = "frame mode: no Cramér–Rao bound yet"
     else:
         fairness.finish(doc, work_dir, ds, bootstrap, bootstrap_seed,  # intervals, coverage, error analysis, notes
                         progress=fairness.stderr_progress(progress))

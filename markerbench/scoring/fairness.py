@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-from markerbench.scoring import analysis, coverage, uncertainty
+from markerbench.scoring import analysis, coverage, frame_uncertainty, uncertainty
 from markerbench.running.variants import display_name
 
 
@@ -82,6 +82,8 @@ def finish(doc: dict[str, Any], out: str | Path | None, dataset: Any = None,
         if bootstrap > 0:
             phases.start("bootstrap", f"95 % intervals, {bootstrap} resamples over {rows} ok row(s)")
         uncertainty.add_uncertainty(doc, pred_dir, bootstrap, bootstrap_seed)
+        # Frame rows: the same weights, drawn per frame (a test image) rather than per patch.
+        frame_uncertainty.add_frame_uncertainty(doc, pred_dir, bootstrap, bootstrap_seed)
         if dataset is not None and analysis_samples > 0:
             phases.start("error analysis", f"worst failures and error vs conditions, up to {analysis_samples:,} "
                          "samples per row")

@@ -502,17 +502,28 @@ def compare(rows: Sequence[_Row], boot: Mapping[str, np.ndarray]) -> list[dict[s
     over each row's own matches. A row flagged ``low_recall`` (scoring/coverage.py) is never
     called better on RMSE: it may be more precise on what it found, which is said instead.
     """
+    return paired_comparisons([r.row for r in rows], [point(r) for r in rows], [r.position_only for r in rows], boot)
+
+
+def paired_comparisons(rows: Sequence[Mapping[str, Any]], points: Sequence[Mapping[str, float | None]],
+                       position_only: Sequence[bool], boot: Mapping[str, np.ndarray],
+                       unit: str = "samples") -> list[dict[str, Any]]:
+    """The comparison entries of :func:`compare`, for any resampling unit (shared with frame mode).
+
+    ``rows``: the d results rows; ``points``: their full-sample metrics; ``boot``: as
+    :func:`bootstrap` returns (``METRICS`` (R, d), ``pair_rmse`` (R, d, d),
+    ``pair_rmse_point`` (d, d), ``n_both`` (d, d)); ``unit``: what ``n_both`` counts.
+    """
     out = []
-    points = [point(r) for r in rows]
     pair_point = boot["pair_rmse_point"]
     n_both = boot["n_both"]
     for metric, better in COMPARED:
         for i in range(len(rows)):
             for j in range(i + 1, len(rows)):
                 a, b = rows[i], rows[j]
-                if a.row.get("oracle") or b.row.get("oracle"):
+                if a.get("oracle") or b.get("oracle"):
                     continue
-                if _decision_metric(metric) and (a.position_only or b.position_only):
+                if _decision_metric(metric) and (position_only[i] or position_only[j]):
                     continue
                 paired = metric == "rmse_px"
                 if paired:
@@ -530,25 +541,25 @@ def compare(rows: Sequence[_Row], boot: Mapping[str, np.ndarray]) -> list[dict[s
                 b_wins = ci[0] > 0 if better == "lower" else ci[1] < 0
                 finite = diff[np.isfinite(diff)]
                 p_a = float(np.mean(finite < 0 if better == "lower" else finite > 0)) if finite.size else None
-                name_a = display_name(str(a.row["detector"]), a.row.get("variant"))
-                name_b = display_name(str(b.row["detector"]), b.row.get("variant"))
+                name_a = display_name(str(a["detector"]), a.get("variant"))
+                name_b = display_name(str(b["detector"]), b.get("variant"))
                 verdict = "A better" if a_wins else "B better" if b_wins else "inside the noise"
                 winner = name_a if a_wins else name_b if b_wins else None
                 note = None
                 if paired and winner is not None:
-                    if (a if a_wins else b).row.get("low_recall"):
-                        note = (f"{winner} is more precise on the {int(n_both[i, j]):,} samples both matched, but "
+                    if (a if a_wins else b).get("low_recall"):
+                        note = (f"{winner} is more precise on the {int(n_both[i, j]):,} {unit} both matched, but "
                                 "its recall is far below the best, so it is not called better")
                         verdict, winner = "not called: low recall", None
                 entry = {
                     "metric": metric, "better": better, "a": name_a, "b": name_b,
-                    "a_key": row_key(a.row), "b_key": row_key(b.row), "dataset": a.row.get("dataset"),
+                    "a_key": row_key(a), "b_key": row_key(b), "dataset": a.get("dataset"),
                     "a_value": pa, "b_value": pb, "delta": pa - pb, "ci": ci,
                     "verdict": verdict, "winner": winner, "p_a_better": p_a,
                 }
                 if paired:
                     entry["n_both"] = int(n_both[i, j])
-                    entry["on"] = "samples both matched"
+                    entry["on"] = f"{unit} both matched"
                 if note:
                     entry["note"] = note
                 out.append(entry)
