@@ -9,9 +9,10 @@ from markerbench.datasets.synthetic.controlled import SyntheticControlled
 from markerbench.datasets.synthetic.store_separation import StoreSeparation
 from markerbench.datasets.synthetic.charuco_frames import CharucoSynthetic
 from markerbench.datasets.synthetic.secchi_frames import SecchiFrames
+from markerbench.datasets.synthetic.vector_easy import SyntheticEasyVector
 
 
 @hookimpl
 def register_datasets() -> list[type]:
     return [SyntheticEasy, SyntheticMedium, SyntheticHard, SyntheticBayer, SyntheticControlled, SecchiFrames,
-            CharucoSynthetic, StoreSeparation]
+            CharucoSynthetic, StoreSeparation, SyntheticEasyVector]
