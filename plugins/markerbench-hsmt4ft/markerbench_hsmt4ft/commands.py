@@ -94,6 +94,9 @@ def add_commands(subparsers: Any) -> None:
     t.add_argument("--time-limit-minutes", type=float, default=None,
                    help="stop cleanly (checkpoint, resumable) after this much wall time")
     t.add_argument("--heatmap-weight", type=float, default=0.1, help="weight of the heatmap loss (hsmt4ft-heatmap)")
+    t.add_argument("--position-loss-scale", type=float, default=None, metavar="PX",
+                   help="Charbonnier position loss with this scale in px instead of Eq. 3's squared error: "
+                        "squared below the scale, linear above it (default: the paper's squared error)")
     t.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     t.set_defaults(handler=cmd_train)
 
@@ -138,7 +141,8 @@ def cmd_train(args: argparse.Namespace) -> int:
                           lr=args.lr, patience=args.patience, seed=args.seed, threads=args.threads, work=args.work,
                           resume=args.resume, fresh=args.fresh, init_from=args.init_from, curriculum=args.curriculum,
                           checkpoint_minutes=args.checkpoint_minutes, time_limit_minutes=args.time_limit_minutes,
-                          heatmap_weight=args.heatmap_weight, progress=args.progress,
+                          heatmap_weight=args.heatmap_weight, position_loss_scale=args.position_loss_scale,
+                          progress=args.progress,
                           lr_decay_start=args.lr_decay_start, lr_final=args.lr_final,
                           lr_peak=args.lr_peak, ema=args.ema, grow=args.grow, grow_var=args.grow_var,
                           mix=args.mix, mirror=args.mirror, equivariant=args.equivariant,

@@ -3,6 +3,7 @@
 Skipped cleanly without the ``train`` extra.
 """
 
+import math
 import numpy as np
 import pytest
 
@@ -369,3 +370,24 @@ def test_random_mirrors_move_the_targets_with_the_image():
     assert torch.isnan(mpx[0]).all() and torch.equal(mxy[0], torch.tensor([0.5, 0.5]))
     flipped = (mpx[1:] != xy_px[1:]).any(1).float().mean()
     assert 0.5 < float(flipped) < 0.95  # about 3/4 of the images get at least one mirror
+
+
+def test_charbonnier_position_loss_is_squared_near_zero_and_linear_far_out():
+    from markerbench_hsmt4ft.training.loss import charbonnier
+
+    # Normalised targets on a 24 x 24 patch: an offset of d px is d / 24 in each unit.
+    p = torch.tensor([1.0, 1.0])
+    target = torch.tensor([[0.5, 0.5], [0.5, 0.5]])
+    for d_px, close in ((0.01, True), (6.0, False)):
+        pred = target + torch.tensor([[d_px / 24, 0.0], [0.0, d_px / 24]])
+        logits = torch.cat([torch.logit(pred), torch.full((2, 1), 5.0)], 1)
+        plain, _ = eq3_loss(logits, target, p, 576)
+        robust, _ = eq3_loss(logits, target, p, 576, robust_scale_px=0.5)
+        bce = torch.nn.functional.binary_cross_entropy_with_logits(logits[:, 2], p)
+        if close:  # well under the scale: the paper's squared error
+            assert float(robust - bce) == pytest.approx(float(plain - bce), rel=1e-3)
+        else:  # far above it: 2 s |e| - 2 s^2, much less than e^2
+            assert float(robust - bce) == pytest.approx(2 * 0.5 * 6.0 - 2 * 0.25, rel=0.01)
+            assert float(robust - bce) < 0.2 * float(plain - bce)
+    e2 = torch.tensor([0.0, 1e-4, 100.0])
+    assert torch.allclose(charbonnier(e2, 0.5), torch.tensor([0.0, 1e-4, 2 * 0.25 * (math.sqrt(401) - 1)]), rtol=1e-3)

@@ -42,7 +42,7 @@ from .checkpoints import read_checkpoint
 DEFAULT_WORK = Path(".markerbench-cache") / "train"
 # Settings a resumed run must share with the checkpoint (the rest may change, e.g. epochs).
 FIXED_ON_RESUME = ("model", "dataset", "dataset_seed", "samples_per_epoch", "batch_size", "seed", "lr",
-                   "curriculum", "heatmap_weight", "val_n", "grow", "grow_var", "mix", "mirror", "equivariant")
+                   "curriculum", "heatmap_weight", "position_loss_scale", "val_n", "grow", "grow_var", "mix", "mirror", "equivariant")
 
 # Mini-batch size when none is given: 32, the authors' notebook's for SimpleConv. On a CPU
 # it costs about what 256 does per sample (forward + backward, 1 thread: 4,040 vs 4,426
@@ -80,6 +80,8 @@ class TrainConfig:
     checkpoint_minutes: float = 5.0
     time_limit_minutes: float | None = None
     heatmap_weight: float = 0.1
+    # Charbonnier scale of the position term in px (loss.py); None = the paper's squared error.
+    position_loss_scale: float | None = None
     # Cosine decay of the learning rate from ``lr`` at epoch ``lr_decay_start`` down to
     # ``lr_final`` at ``epochs``; may be switched on when resuming a run (a constant 1e-3,
     # the paper's, leaves the validation RMSE bouncing by +-30 % from epoch to epoch).
@@ -350,11 +352,11 @@ class Trainer:
         area = b.x.shape[-1] * b.x.shape[-2]
         if train and isinstance(self.model, HeatmapNet):
             logits, heat = self.model.logits_and_heatmap(b.x)
-            loss, parts = eq3_loss(logits, b.xy, b.p, area, self.linear_xy)
+            loss, parts = eq3_loss(logits, b.xy, b.p, area, self.linear_xy, self.cfg.position_loss_scale)
             hl = heatmap_loss(heat, D.gaussian_heatmap(b.xy_px, tuple(b.x.shape[-2:])))
             parts["heatmap"] = hl.detach()
             return loss + self.cfg.heatmap_weight * hl, parts
-        return eq3_loss(self.model.logits(b.x), b.xy, b.p, area, self.linear_xy)
+        return eq3_loss(self.model.logits(b.x), b.xy, b.p, area, self.linear_xy, self.cfg.position_loss_scale)
 
     @property
     def eval_model(self) -> torch.nn.Module:
@@ -387,7 +389,8 @@ class Trainer:
         for s in range(0, n, 2048):
             b = D.Batch(*(getattr(val, f)[s : s + 2048] for f in ("x", "xy", "p", "xy_px")))
             logits = model.logits(b.x)
-            loss, parts = eq3_loss(logits, b.xy, b.p, b.x.shape[-1] * b.x.shape[-2], self.linear_xy)
+            loss, parts = eq3_loss(logits, b.xy, b.p, b.x.shape[-1] * b.x.shape[-2], self.linear_xy,
+                                   self.cfg.position_loss_scale)
             k = len(b.x)
             weight = int(parts["n_pos"]) if self.positives_only else k
             tot += float(loss) * weight
