@@ -14,12 +14,13 @@ from markerbench.datasets.synthetic.datasets import BLOCK_SIZE, KIND_POSITIVE, S
 from markerbench.datasets.synthetic.distributions import sample_easy
 from markerbench.datasets.synthetic.geometry import MarkerParams
 from markerbench.datasets.synthetic.render import render_batch
-from markerbench.datasets.synthetic.vector_easy import VECTOR_SPLITS, SyntheticEasyVector, write_manifest
+from markerbench.datasets.synthetic.manifests import DATASETS, write_manifests
+from markerbench.datasets.synthetic.vector_easy import VECTOR_SPLITS, SyntheticEasyVector
 from markerbench.datasets.synthetic.vector_render import disc_polygon, forward_affine, render_vector_batch
 from markerbench.errors import UsageError
 from markerbench.toolkit.saddle import saddle_refine
 
-REGEN = "regenerate with: python -m markerbench.datasets.synthetic.vector_easy (and bump the version if bytes changed)"
+REGEN = "regenerate with: python -m markerbench.datasets.synthetic.manifests (and bump the version if bytes changed)"
 
 
 def easy(n: int, seed: int, centre: tuple[float, float] | None = None) -> MarkerParams:
@@ -168,6 +169,50 @@ def test_splits_and_a_draw_of_its_own():
     assert d["name"] == "synthetic-easy-vector" and d["splits"] == ["tune", "test"] and d["train_split"] is False
 
 
+def test_only_the_stream_and_the_renderer_are_its_own():
+    """Layout, negatives and noise are synthetic-easy's code: the set overrides the two hooks, not the block."""
+    own = set(vars(SyntheticEasyVector))
+    assert {"block_generator", "render_markers"} <= own
+    assert not own & {"_block", "_stream", "iter_chunks", "manifest"}
+
+
+@pytest.mark.parametrize("split", VECTOR_SPLITS)
+def test_paired_draws_synthetic_easys_samples(split):
+    """paired=True: synthetic-easy's markers, negatives and noise exactly; only the rasteriser differs."""
+    n = 1200  # across a block boundary
+    ref, ref_pts, _, ref_chunks = _collect(SyntheticEasy(), split, n)
+    got, pts, index, chunks = _collect(SyntheticEasyVector(paired=True), split, n, 500)
+    assert np.array_equal(index, np.arange(n))
+    assert len(pts) == n and all(np.array_equal(a, b) for a, b in zip(pts, ref_pts))
+    meta = {k: np.concatenate([c.meta[k] for c in chunks]) for k in chunks[0].meta}
+    ref_meta = {k: np.concatenate([c.meta[k] for c in ref_chunks]) for k in ref_chunks[0].meta}
+    assert set(meta) == set(ref_meta)
+    for key in meta:
+        assert meta[key].dtype == ref_meta[key].dtype and np.array_equal(meta[key], ref_meta[key], equal_nan=True), key
+    pos = np.arange(n) % 2 == 0
+    assert np.array_equal(got[~pos], ref[~pos])  # negatives: the same bytes
+    diff = np.abs(got[pos].astype(np.int16) - ref[pos])
+    assert diff.max() <= 2, diff.max()
+    share = (diff > 0).mean()
+    assert 0 < share < 0.05, share  # another rasteriser, off by a level on a few edge pixels
+
+
+def test_paired_is_an_option_recorded_in_describe():
+    default = SyntheticEasyVector()
+    assert default.paired is False and default.describe()["paired"] is False
+    # As the command line passes it: -D paired=true arrives as a string.
+    paired = markerbench.get_dataset("synthetic-easy-vector", paired="true")
+    assert paired.paired is True
+    d = paired.describe()
+    assert d["paired"] is True and d["options"] == {"paired": True} and "block_rng" in d["stream"]
+    assert "block_rng" in paired.manifest_layout()["layout"]
+    assert "block_rng" not in default.manifest_layout()["layout"]
+    with pytest.raises(UsageError, match="paired"):
+        SyntheticEasyVector(paired="maybe")
+    with pytest.raises(UsageError, match="tune, test"):
+        paired.iter_chunks("train", 10)
+
+
 def test_registered_as_builtin():
     assert SyntheticEasyVector in builtin_datasets.register_datasets()
 
@@ -181,11 +226,11 @@ def test_manifest_checksums_match():
 
 
 def test_manifest_file_is_current(tmp_path, monkeypatch):
-    """write_manifest, run on a copy of the data folder, writes exactly the committed file."""
+    """The manifests module regenerates this set's manifest too, on a copy of the data folder byte for byte."""
+    assert SyntheticEasyVector in DATASETS
     committed = manifest_path(SyntheticEasyVector)
-    stored = json.loads(committed.read_text())
     (tmp_path / "negatives").symlink_to(committed.parents[1] / "negatives")
     monkeypatch.setenv("MARKERBENCH_DATA", str(tmp_path))
-    path = write_manifest()
+    [path] = write_manifests([SyntheticEasyVector])
     assert path == tmp_path / "synthetic-easy-vector" / "v1.json"
-    assert json.loads(path.read_text()) == stored, REGEN
+    assert path.read_bytes() == committed.read_bytes(), REGEN

@@ -38,13 +38,23 @@ KIND_POSITIVE, KIND_PHOTO, KIND_CONSTANT = 0, 1, 2
 
 
 class _SyntheticPatches(Dataset):
-    """Shared machinery; subclasses set the sampler and the name."""
+    """Shared machinery; subclasses set the sampler and the name.
+
+    A variant that draws the same samples another way overrides the hooks alone:
+    ``block_generator`` (where a block's random draws come from) and ``render_markers``
+    (how the positives are rasterised); ``splits``, ``rendering`` and ``manifest_layout``
+    describe it in the manifest.
+    """
 
     mode: ClassVar[str] = "patch"
     version: ClassVar[str] = "1"
     default_seed: ClassVar[int] = 0
     shape: ClassVar[tuple[int, int]] = dist.PATCH
     distribution: ClassVar[dict[str, Any]] = {}
+    #: The splits the manifest pins (first block of each).
+    splits: ClassVar[tuple[str, ...]] = SPLITS
+    #: How the positives are rasterised, as the manifest says it.
+    rendering: ClassVar[str] = "exact box filter (markerbench.datasets.synthetic.render)"
 
     @property
     def image_shape(self) -> tuple[int, int]:
@@ -57,6 +67,23 @@ class _SyntheticPatches(Dataset):
     def gradient(self, meta: dict[str, np.ndarray]) -> np.ndarray | None:
         """The light overlay of the positives, or None."""
         return None
+
+    def block_generator(self, split: str, k: int) -> np.random.Generator:
+        """The generator every draw of block ``k`` of ``split`` comes from: ``block_rng(seed, split, k)``."""
+        return block_rng(self.seed, split, k)
+
+    def render_markers(self, params: MarkerParams, meta: dict[str, np.ndarray]) -> np.ndarray:
+        """Rasterise B positives: (B, H, W) float32 grey levels, not rounded (noise comes after).
+
+        ``params`` holds (B,) fields and ``meta`` the sampler's (B,) columns for the same
+        markers. Here the exact box filter (``render.render_batch``) with the dataset's
+        light overlay (``gradient``).
+        """
+        return render_batch(params, self.shape, self.gradient(meta))
+
+    def manifest_layout(self) -> dict[str, Any]:
+        """The manifest's ``layout`` entry (and whatever belongs beside it): the sample layout and streams."""
+        return {"layout": "sample i has a marker iff i is even; block k uses block_rng(seed, split, k)"}
 
     def crlb_per_sample(self, chunk: Chunk) -> np.ndarray | None:
         """Per-sample Cramér–Rao bound on the marker centre for the scorer, or None.
@@ -107,7 +134,7 @@ class _SyntheticPatches(Dataset):
 
     def _block(self, split: str, k: int, count: int) -> Chunk:
         """The first ``count`` samples of block ``k``; the draws do not depend on ``count``."""
-        rng = block_rng(self.seed, split, k)
+        rng = self.block_generator(split, k)
         h, w = self.shape
         half = BLOCK_SIZE // 2
         # Fixed draw order: kinds, markers, crops, constants, noise amplitudes, noise.
@@ -121,7 +148,7 @@ class _SyntheticPatches(Dataset):
         n_pos = (count + 1) // 2  # positives at even positions
         n_neg = count // 2
         images = np.empty((count, h, w), dtype=np.float32)
-        images[0::2] = render_batch(params[:n_pos], self.shape, self.gradient(_take(mmeta, n_pos)))
+        images[0::2] = self.render_markers(params[:n_pos], _take(mmeta, n_pos))
         neg = crops[:n_neg]
         neg[constant[:n_neg]] = level[:n_neg][constant[:n_neg], None, None]
         images[1::2] = neg
@@ -152,7 +179,7 @@ class _SyntheticPatches(Dataset):
                      points=points, ids=None, meta=meta)
 
     def manifest(self) -> dict[str, Any]:
-        """Everything that pins this dataset's bytes, with checksums of each split's first block."""
+        """Everything that pins this dataset's bytes, with checksums of the first block of each of ``splits``."""
         cls = type(self)
         return {
             "name": cls.name,
@@ -163,8 +190,8 @@ class _SyntheticPatches(Dataset):
             "coordinates": "(x, y) px, origin at the centre of the top-left pixel",
             "shape": list(cls.shape),
             "block_size": BLOCK_SIZE,
-            "layout": "sample i has a marker iff i is even; block k uses block_rng(seed, split, k)",
-            "rendering": "exact box filter (markerbench.datasets.synthetic.render)",
+            **self.manifest_layout(),
+            "rendering": cls.rendering,
             "distribution": cls.distribution,
             "negatives": {
                 "constant_fraction": CONSTANT_FRACTION,
@@ -177,7 +204,7 @@ class _SyntheticPatches(Dataset):
             "meta_codes": {"negative_kind": {"positive": KIND_POSITIVE, "photo": KIND_PHOTO,
                                              "constant": KIND_CONSTANT},
                            "photo": "2 * photo_order index + scale index; -1 if none"},
-            "checksums": {split: checksums(self.iter_chunks(split, BLOCK_SIZE), self.seed) for split in SPLITS},
+            "checksums": {split: checksums(self.iter_chunks(split, BLOCK_SIZE), self.seed) for split in cls.splits},
         }
 
 

@@ -8,15 +8,24 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Sequence
 
-from markerbench.datasets.synthetic.datasets import SyntheticEasy, SyntheticMedium, manifest_path
+from markerbench.datasets.synthetic.datasets import SyntheticEasy, SyntheticMedium, _SyntheticPatches, manifest_path
 from markerbench.datasets.synthetic.hard_datasets import SyntheticBayer, SyntheticHard
+from markerbench.datasets.synthetic.vector_easy import SyntheticEasyVector
+
+#: The datasets whose manifests this module writes.
+DATASETS: tuple[type[_SyntheticPatches], ...] = (SyntheticEasy, SyntheticMedium, SyntheticHard, SyntheticBayer,
+                                                 SyntheticEasyVector)
 
 
-def write_manifests() -> list[Path]:
-    """Regenerate datasets/<name>/v<version>.json of every synthetic dataset (run: python -m markerbench.datasets.synthetic.manifests)."""
+def write_manifests(classes: Sequence[type[_SyntheticPatches]] = DATASETS) -> list[Path]:
+    """Regenerate datasets/<name>/v<version>.json of each of ``classes`` (default: every one of ``DATASETS``).
+
+    Run: ``python -m markerbench.datasets.synthetic.manifests``. Returns the paths written.
+    """
     written = []
-    for cls in (SyntheticEasy, SyntheticMedium, SyntheticHard, SyntheticBayer):
+    for cls in classes:
         path = manifest_path(cls)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(cls().manifest(), indent=2) + "\n")
