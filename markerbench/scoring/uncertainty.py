@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any, Iterator, Mapping, Sequence
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from markerbench.running.predictions import cache_name
 from markerbench.running.variants import display_name, row_key
@@ -51,10 +52,12 @@ DEFAULT_RESAMPLES = 1000
 DEFAULT_SEED = 0
 LEVEL = 0.95
 CHUNK = 16_384  # samples per step at most (a multiple of 8); the results do not depend on it
-# Resamples weighted per vectorised step (memory: a few BLOCK x CHUNK arrays, ~3 MiB). Kept at 8:
-# from 16 resamples a step up, OpenBLAS threads the (BLOCK, CHUNK) @ (CHUNK, p) product, which
-# doubled the CPU time on a busy 2-core machine.
-BLOCK = 8
+# Resamples weighted per vectorised step (memory: a few BLOCK x CHUNK arrays). The
+# (BLOCK, chunk) @ (chunk, p) product runs with BLAS held to one thread (threadpoolctl): OpenBLAS
+# threads it otherwise, which on a busy 2-core machine tripled its CPU time; single-threaded, 32
+# resamples a step read the design once per 32 instead of per 8 (35 rows x 32,000 samples x 1,000
+# resamples: 44 s -> 8 s for the products).
+BLOCK = 32
 STEP_BYTES = 16 * 2**20  # the per-chunk arrays of a step stay under this, whatever the number of rows
 MAX_SAMPLES = 2_000_000  # for time, not memory: bootstrap at most this many samples per row (the first ones)
 METRICS = ("rmse_px", "rmse_axis_px", "median_err_px", "precision", "recall", "f1")
@@ -432,19 +435,8 @@ def bootstrap(rows: Sequence[_Row], resamples: int = DEFAULT_RESAMPLES, seed: in
     sums = np.zeros((resamples, width))
     unit = np.zeros(width)
     hists = [_MedianHist(r, resamples) for r in rows]
-    for start, recs in lockstep([r.reader for r in rows], size):
-        outs = [r.outcome(rec) for r, rec in zip(rows, recs)]
-        x = _design(outs, np.asarray(recs[0]["has_gt"], dtype=bool))
-        unit += x.sum(axis=0)
-        preps = [h.prepare(o) for h, o in zip(hists, outs)]
-        del recs
-        for k0 in range(0, resamples, BLOCK):
-            w = poisson_weights(keys[k0 : k0 + BLOCK], start, len(x))
-            sums[k0 : k0 + len(w)] += w @ x
-            for h, p in zip(hists, preps):
-                h.add(k0, w, p)
-            del w
-        del x, outs, preps  # before the next chunk is read, so two chunks never coexist
+    with threadpool_limits(limits=1, user_api="blas"):
+        _accumulate(rows, hists, keys, sums, unit, size, resamples)
     out = {m: np.empty((resamples, d)) for m in METRICS}
     pos = sums[:, 3 * d]
     for j, (r, h) in enumerate(zip(rows, hists)):
@@ -460,6 +452,25 @@ def bootstrap(rows: Sequence[_Row], resamples: int = DEFAULT_RESAMPLES, seed: in
                                         unit[None, 3 * d + 1 + d * d :].reshape(1, d, d))[0]
     out["n_both"] = np.rint(unit[3 * d + 1 : 3 * d + 1 + d * d].reshape(d, d)).astype(np.int64)
     return out
+
+
+def _accumulate(rows: Sequence[_Row], hists: Sequence[_MedianHist], keys: np.ndarray, sums: np.ndarray,
+                unit: np.ndarray, size: int, resamples: int) -> None:
+    """Stream the rows' caches chunk by chunk into ``sums`` (resamples, width), ``unit`` (width,)
+    and the median histograms (all in place)."""
+    for start, recs in lockstep([r.reader for r in rows], size):
+        outs = [r.outcome(rec) for r, rec in zip(rows, recs)]
+        x = _design(outs, np.asarray(recs[0]["has_gt"], dtype=bool))
+        unit += x.sum(axis=0)
+        preps = [h.prepare(o) for h, o in zip(hists, outs)]
+        del recs
+        for k0 in range(0, resamples, BLOCK):
+            w = poisson_weights(keys[k0 : k0 + BLOCK], start, len(x))
+            sums[k0 : k0 + len(w)] += w @ x
+            for h, p in zip(hists, preps):
+                h.add(k0, w, p)
+            del w
+        del x, outs, preps  # before the next chunk is read, so two chunks never coexist
 
 
 def _pair_rmse(both: np.ndarray, err: np.ndarray) -> np.ndarray:
