@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Iterator
+
 import numpy as np
 
 from markerbench import Chunk, Dataset, Detections, Detector, Option, hookimpl
@@ -268,3 +270,30 @@ class BadDepthPlugin:
             input_bit_depth = 12
 
         return [Depth12]
+
+
+class DotFrames(Dataset):
+    """Frames (60x80) of 2-6 bright 3x3 dots on a grid of 10 px cells (centre = the middle pixel)."""
+
+    name = "dot-frames"
+    mode = "frame"
+    description = "test frames"
+    image_shape = (60, 80)
+
+    def iter_chunks(self, split: str, n: int, chunk_size: int | None = None, start: int = 0) -> Iterator[Chunk]:
+        self.check_split(split)
+        size = chunk_size or 10
+        for s in range(start, start + n, size):
+            idx = np.arange(s, min(s + size, start + n))
+            images, points = [], []
+            for i in idx:
+                rng = block_rng(self.seed, split, int(i))
+                im = np.zeros(self.image_shape, np.uint8)
+                k = int(rng.integers(2, 7))
+                cells = rng.choice(48, size=k, replace=False)  # 8 x 6 grid of 10 px cells
+                pts = np.stack([cells % 8 * 10 + 5, cells // 8 * 10 + 5], axis=1).astype(np.float64)
+                for x, y in pts.astype(int):
+                    im[y - 1 : y + 2, x - 1 : x + 2] = 255
+                images.append(im)
+                points.append(pts)
+            yield Chunk(idx, np.stack(images), points)

@@ -6,20 +6,19 @@ from __future__ import annotations
 import copy
 import json
 import math
-from typing import Iterator
 
 import cv2
 import numpy as np
 import pytest
 
+from fake_plugins import DotFrames
+
 import markerbench
-from markerbench.dataset import Chunk, Dataset, block_rng
 from markerbench.detector import Detections, Detector
 from markerbench.hookspecs import hookimpl
 from markerbench.plugins import build_registry
-from markerbench.results import Results, present
 from markerbench.running.predictions import FrameCacheWriter, FrameRecord, frame_cache_name
-from markerbench.scoring import coverage, fairness
+from markerbench.scoring import coverage
 from markerbench.scoring import frame_uncertainty as FU
 from markerbench.scoring.score import score_frames
 
@@ -157,32 +156,6 @@ def test_intervals_are_seeded_cover_the_estimate_and_shrink_with_more_frames(tmp
 
 # -- end to end: a run on a small frame dataset, then `markerbench report` ------------------
 
-class BootDots(Dataset):
-    """Frames of 2-6 bright 3x3 dots on a grid of 10 px cells (centre = the middle pixel)."""
-
-    name = "boot-dots"
-    mode = "frame"
-    description = "test frames"
-    image_shape = (60, 80)
-
-    def iter_chunks(self, split: str, n: int, chunk_size: int | None = None, start: int = 0) -> Iterator[Chunk]:
-        self.check_split(split)
-        size = chunk_size or 10
-        for s in range(start, start + n, size):
-            idx = np.arange(s, min(s + size, start + n))
-            images, points = [], []
-            for i in idx:
-                rng = block_rng(self.seed, split, int(i))
-                im = np.zeros(self.image_shape, np.uint8)
-                cells = rng.choice(48, size=int(rng.integers(2, 7)), replace=False)
-                pts = np.stack([cells % 8 * 10 + 5, cells // 8 * 10 + 5], axis=1).astype(np.float64)
-                for x, y in pts.astype(int):
-                    im[y - 1 : y + 2, x - 1 : x + 2] = 255
-                images.append(im)
-                points.append(pts)
-            yield Chunk(idx, np.stack(images), points)
-
-
 class OffsetBlobs(Detector):
     name = "offset-blobs"
     description = "test: blob centroids, 0.25 px off in x"
@@ -211,23 +184,18 @@ class _Plugin:
 
     @hookimpl
     def register_datasets(self) -> list[type]:
-        return [BootDots]
+        return [DotFrames]
 
 
 def test_frame_run_and_report_fill_comparisons(tmp_path):
     reg = build_registry(extra_plugins=[_Plugin()], load_entrypoints=False)
     out = tmp_path / "run"
-    res = markerbench.run(detectors="offset-blobs,left-blobs", dataset="boot-dots", n=24, tune_n=6, out=out,
+    res = markerbench.run(detectors="offset-blobs,left-blobs", dataset="dot-frames", n=24, tune_n=6, out=out,
                           registry=reg, progress=False, fps=False, in_process=True, bootstrap=200)
     offset, left = res.rows
     assert offset["status"] == left["status"] == "ok" and offset["recall"] == 1.0 and left["recall"] < 0.6
-    # api.run's frame branch does not call fairness.finish (yet): do here what that hook would do.
     doc = copy.deepcopy(res.doc)
-    if not doc.get("comparisons"):
-        fairness.finish(doc, out, None, 200, 0, analysis_samples=0)
-        Results(doc, res.errors).save(out)
-        present(out)
-    frame = doc["comparisons"]
+    frame = doc["comparisons"]  # filled by api.run itself, frames as the resampling unit
     assert sorted(c["metric"] for c in frame) == ["f1", "rmse_px"]
     (rmse,) = [c for c in frame if c["metric"] == "rmse_px"]
     assert rmse["on"] == "true points both matched"

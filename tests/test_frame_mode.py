@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import json
-from typing import Iterator
-
 import cv2
 import numpy as np
 import pytest
 
+from fake_plugins import DotFrames
+
 import markerbench
-from markerbench.dataset import Chunk, Dataset, block_rng
 from markerbench.detector import Detections, Detector
 from markerbench.scoring.frame_metrics import (FrameMatches, FrameScorer, average_precision, choose_frame_threshold,
                                        match_frame, pr_curve)
@@ -65,33 +64,6 @@ def test_threshold_ap_and_pr_curve_on_a_known_ranking() -> None:
 
 
 # -- end to end: a fake frame dataset of bright dots and a blob detector ---------------
-
-class DotFrames(Dataset):
-    """Frames of 2-6 bright 3x3 dots at integer+0.5-free positions (centre = the middle pixel)."""
-
-    name = "dot-frames"
-    mode = "frame"
-    description = "test frames"
-    image_shape = (60, 80)
-
-    def iter_chunks(self, split: str, n: int, chunk_size: int | None = None, start: int = 0) -> Iterator[Chunk]:
-        self.check_split(split)
-        size = chunk_size or 10
-        for s in range(start, start + n, size):
-            idx = np.arange(s, min(s + size, start + n))
-            images, points = [], []
-            for i in idx:
-                rng = block_rng(self.seed, split, int(i))
-                im = np.zeros(self.image_shape, np.uint8)
-                k = int(rng.integers(2, 7))
-                cells = rng.choice(48, size=k, replace=False)  # 8 x 6 grid of 10 px cells
-                pts = np.stack([cells % 8 * 10 + 5, cells // 8 * 10 + 5], axis=1).astype(np.float64)
-                for x, y in pts.astype(int):
-                    im[y - 1 : y + 2, x - 1 : x + 2] = 255
-                images.append(im)
-                points.append(pts)
-            yield Chunk(idx, np.stack(images), points)
-
 
 class BlobCentroids(Detector):
     name = "blob-centroids"
