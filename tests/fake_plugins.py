@@ -36,6 +36,21 @@ class Dots(Dataset):
             yield Chunk(index=idx, images=images, points=points, meta={"i": idx.astype(float)})
 
 
+class CountedDots(Dots):
+    """Dots that appends one line per ``iter_chunks`` call (pid and split) to $MARKERBENCH_TEST_CHUNK_LOG."""
+
+    name = "counted-dots"
+
+    def iter_chunks(self, split, n, chunk_size=None):
+        import os
+
+        log = os.environ.get("MARKERBENCH_TEST_CHUNK_LOG")
+        if log:
+            with open(log, "a") as f:
+                f.write(f"{os.getpid()} {split}\n")
+        yield from super().iter_chunks(split, n, chunk_size)
+
+
 class BrightestPixel(Detector):
     name = "brightest-pixel"
     description = "argmax of the image; score = its value"
@@ -94,7 +109,7 @@ class GoodPlugin:
 
     @hookimpl
     def register_datasets(self):
-        return [Dots]
+        return [Dots, CountedDots]
 
 
 class DuplicatePlugin:

@@ -112,6 +112,25 @@ def test_in_process_and_isolated_runs_give_identical_numbers(registry):
     assert _metrics(fa.rows) == _metrics(fb.rows)
 
 
+def test_the_split_is_generated_once_for_every_worker(bad_registry, tmp_path, monkeypatch):
+    log = tmp_path / "chunks.log"
+    monkeypatch.setenv("MARKERBENCH_TEST_CHUNK_LOG", str(log))
+    args = dict(dataset="counted-dots", n=96, tune_n=64, fps=False, bootstrap=0, progress=False)
+
+    def reads(detectors: str, **kw) -> list[str]:
+        log.write_text("")
+        res = markerbench.run(detectors=detectors, **args, **kw)
+        assert all(r["status"] == "ok" for r in res.rows)
+        return log.read_text().split()
+
+    one = reads("brightest-pixel")
+    three = reads("brightest-pixel,position-only,shifted")
+    # Every read is this process's (the supervisor's), and three detectors read no more than one.
+    assert set(three[0::2]) == {str(os.getpid())} and sorted(three) == sorted(one)
+    # In-process, each detector reads the splits itself: the file is what saves the work.
+    assert len(reads("brightest-pixel,position-only,shifted", in_process=True)) > len(three)
+
+
 def test_a_handed_in_instance_travels_with_its_state(bad_registry):
     det = misbehaving_plugins.Shifted()
     det.shift = 1.0  # state that is not an option: only a pickled instance carries it

@@ -668,6 +668,7 @@ class WorkerPool:
         self._workers: dict[int, tuple[Detector, Worker]] = {}
         self._local: dict[int, tuple[Detector, str]] = {}
         self._scratch: tempfile.TemporaryDirectory[str] | None = None
+        self._samples: Any = None  # SampleFiles, made on first use
 
     @property
     def enabled(self) -> bool:
@@ -726,9 +727,20 @@ class WorkerPool:
 
     def scratch_file(self, det: Detector, name: str) -> Path:
         """A path for a cache ``name`` of ``det`` that no run folder keeps (the folder goes on close)."""
+        return self._scratch_dir() / f"{id(det):x}-{name}"
+
+    def samples_file(self, dataset: Any, split: str, n: int, chunk_size: int | None) -> Path | None:
+        """The split generated once for every worker of this run (sample_files.py), or None."""
+        if self._samples is None:
+            from markerbench.running.sample_files import SampleFiles
+
+            self._samples = SampleFiles(self._scratch_dir())
+        return self._samples.get(dataset, split, n, chunk_size)
+
+    def _scratch_dir(self) -> Path:
         if self._scratch is None:
             self._scratch = tempfile.TemporaryDirectory(prefix="markerbench-workers-")
-        return Path(self._scratch.name) / f"{id(det):x}-{name}"
+        return Path(self._scratch.name)
 
     def close(self) -> None:
         for det, w in list(self._workers.values()):
@@ -737,6 +749,7 @@ class WorkerPool:
         if self._scratch is not None:
             self._scratch.cleanup()
             self._scratch = None
+        self._samples = None
 
     def __enter__(self) -> "WorkerPool":
         return self

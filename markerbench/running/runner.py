@@ -34,6 +34,7 @@ from markerbench.running.isolation import (TIMING_POLL_S, Isolation, Worker, Wor
                                            worker_detector)
 from markerbench.running.peak import peak_gflops, peak_how
 from markerbench.running.predictions import PredictionWriter, cache_name, from_records, to_records
+from markerbench.running.sample_files import read_samples
 from markerbench.running.timing import Throughput
 from markerbench.running.variants import row_key, variant_fields
 
@@ -156,13 +157,17 @@ def stream_predictions(det: Detector, dataset: Dataset, split: str, n: int, sett
         writer.close()
 
 
-def _patch_pass_task(dataset: Dataset, split: str, n: int, chunk_size: int, cache: Path) -> list[int]:
-    """In the worker: one split through its detector into the cache ``cache``; the chunk lengths."""
+def _patch_pass_task(dataset: Dataset, split: str, n: int, chunk_size: int, cache: Path,
+                     samples: Path | None = None) -> list[int]:
+    """In the worker: one split through its detector into the cache ``cache``; the chunk lengths.
+
+    ``samples``: the split as the supervisor generated it once for every worker (else generated here)."""
     det = worker_detector()
     writer = PredictionWriter(cache, n)
     lengths = []
+    source = read_samples(samples) if samples is not None else chunks_for(det, dataset, split, n, chunk_size)
     try:
-        for chunk in chunks_for(det, dataset, split, n, chunk_size):
+        for chunk in source:
             writer.write(to_records(chunk.index, patch_predictions(det, chunk)))
             lengths.append(len(chunk))
             report_progress(len(chunk))
@@ -189,9 +194,12 @@ def worker_predictions(worker: Worker, pool: WorkerPool, det: Detector, dataset:
                        settings: RunSettings, cache: Path | None, progress: ProgressFactory) -> Iterator[PatchPredictions]:
     """``stream_predictions`` with the detector in ``worker``: it writes the cache, this process reads it."""
     path = cache if cache is not None else pool.scratch_file(det, cache_name(det.name, dataset.name, split))
+    # A detector that takes other pixels (16-bit input) reads the dataset itself.
+    as_is = not (getattr(det, "input_bit_depth", 8) == 16 and 16 in getattr(dataset, "input_bit_depths", (8,)))
+    samples = pool.samples_file(dataset, split, n, settings.chunk_size) if as_is else None
     bar = progress(n, f"{det.name} {split}")
     try:
-        lengths = worker.call(_patch_pass_task, dataset, split, n, settings.chunk_size, path,
+        lengths = worker.call(_patch_pass_task, dataset, split, n, settings.chunk_size, path, samples,
                               budget=pool.isolation.budget(samples=n), what=f"{split} pass ({n} samples)",
                               progress=bar.update)
     except BaseException:
