@@ -133,6 +133,23 @@ FRAME_SPECS: dict[str, FrameSpec] = {s.name: s for s in (
               "Mixed Centroid as a whole-frame network (convs over the frame, pooled soft centroids per 24x24 "
               "window, FC layers as 1x1 convs); peak NMS, confidence-weighted refinement, cornerSubPix on each "
               "detection", (("refine", "centred"),)),
+    # The robust frames' last stage: the saddle fit, chosen on store-separation's tune split
+    # (20 frames, 340 markers) with
+    #   python plugins/markerbench-hsmt4ft/benchmarks/frame_accuracy.py --frames 20 \
+    #       --sets store-separation --detectors hsmt4ft-s2-robust-frame,hsmt4ft-wider-robust-frame --grid --no-variants
+    # and checked on secchi-frames' (the same with --frames 30 --sets secchi-frames). At the F1-best
+    # threshold (rmse@t) the saddle fit's RMSE was 0.50-0.58x that of cornerSubPix's best window and
+    # max_shift (store-separation: 0.042 vs 0.074 px for s2-robust, 0.043 vs 0.077 for wider-robust),
+    # and the toolkit's fit settings with max_shift 3 px were within 0.002 px of the grid's best
+    # (0.006 px on secchi-frames), so they are kept.
+    FrameSpec("hsmt4ft-s2-robust-frame", "hsmt4ft-s2-robust", "hsmt4ft-s2-robust", 2,
+              "hsmt4ft-s2-robust (stride-2 HSMT4FT fine-tuned with the flight-test curriculum) run once over the "
+              "whole frame: 24x24 windows at stride 2, peak NMS, confidence-weighted refinement, saddle-point fit "
+              "on each detection", (("subpix", "saddle"),)),
+    FrameSpec("hsmt4ft-wider-robust-frame", "hsmt4ft-wider-robust", "hsmt4ft-wider-robust", 1,
+              "hsmt4ft-wider-robust (HSMT4FT Wider fine-tuned with the flight-test curriculum) run once over the "
+              "whole frame: every 24x24 window at stride 1, peak NMS, confidence-weighted refinement, saddle-point "
+              "fit on each detection", (("subpix", "saddle"),)),
 )}
 
 

@@ -27,6 +27,16 @@ Decoding (:func:`decode_map`), all numpy:
    (in [0, 1]; separates saturated peaks);
 5. a last duplicate pass on the refined positions.
 
+Then the optional second stages (``repatch``, ``refine_net``) and the last stage
+(``subpix``), which moves each detection to the image's X-corner, seeded at the
+network's point: "cornersubpix" (cv2.cornerSubPix, ``subpix_win``), "saddle"
+(:func:`markerbench.toolkit.saddle.saddle_refine_points`: a Gaussian-weighted quadratic
+fitted to the smoothed frame around the point, moved to its saddle) or "none" (the
+network's own position). Either refiner keeps the network's point where it fails
+(cornerSubPix: leaves the frame or is not finite; the saddle fit: does not end on a
+converged saddle) or would move it farther than ``max_shift``. Scores stay the
+network's.
+
 Frames smaller than 24x24 give no detection. No torch at inference.
 """
 
@@ -41,15 +51,20 @@ import numpy as np
 
 from markerbench import Detections, Detector
 from markerbench.options import Option
+from markerbench.toolkit.saddle import DEFAULT_HALF_WINDOW, DEFAULT_SIGMA, DEFAULT_WINDOW_SIGMA, saddle_refine
 
 from .catalog import FRAME_SPECS, MODELS_DIR, PATCH, FrameSpec, manifest_path, onnx_path
 from .onnx_detector import LazySession
+from .subpix_refine import DEFAULT_MAX_SHIFT
 
 #: Pixels per ONNX Runtime call when frames of one size are batched.
 MAX_BATCH_PIXELS = 1 << 21
 CENTRED_SIGMA_PX = 4.0
 #: Windows whose prediction falls this far outside them are ignored in refinement.
 WINDOW_SLACK_PX = 2.0
+
+#: Values of ``subpix`` (the last stage).
+SUBPIX_STAGES = ("cornersubpix", "saddle", "none")
 
 FRAME_OPTIONS: dict[str, Option] = {
     "min_confidence": Option(0.05, "floor on a peak's confidence P (low, so the threshold sweep and AP see the "
@@ -68,13 +83,25 @@ FRAME_OPTIONS: dict[str, Option] = {
                              "and take its position", bool),
     "refine_net": Option("", "second stage, all CNN: a shipped patch model (e.g. hsmt4ft-s2-refine) run on the "
                              "24x24 crop centred on each detection, whose position is taken ('' = off; after "
-                             "repatch, before subpix_win)", str),
+                             "repatch, before the subpix stage)", str),
     "score": Option("cluster", "score: 'peak' (P of the peak window) or 'cluster' (mean P of its cluster times the "
                                "fraction of windows that agree)", str, choices=("peak", "cluster")),
-    "subpix_win": Option(4, "last stage, beyond the paper: refine each detection with cv2.cornerSubPix, this "
-                            "half-window in px (4: a 9x9 window, the patch hybrid's, chosen on synthetic-easy's "
-                            "tune split; 0 = off, the network's own position). A refinement moving more than 3 px "
-                            "keeps the network's point", int, 0, 16),
+    "subpix": Option("cornersubpix", "last stage, beyond the paper: move each detection to the image's X-corner "
+                                     "from the network's point with 'cornersubpix' (cv2.cornerSubPix, subpix_win) or "
+                                     "'saddle' (markerbench.toolkit.saddle_refine_points, the saddle_* options), or "
+                                     "'none' (the network's own position)", str, choices=SUBPIX_STAGES),
+    "subpix_win": Option(4, "subpix=cornersubpix: the cv2.cornerSubPix half-window in px (4: a 9x9 window, the "
+                            "patch hybrid's, chosen on synthetic-easy's tune split; 0 = off, the network's own "
+                            "position)", int, 0, 16),
+    "max_shift": Option(DEFAULT_MAX_SHIFT, "last stage: a refinement that would move a detection farther than "
+                                           "this (px) from the network's point keeps the network's point",
+                        float, 0.0, 12.0),
+    "saddle_sigma": Option(DEFAULT_SIGMA, "subpix=saddle: Gaussian smoothing of the frame before the fit, px (0 = "
+                                          "none; the toolkit's default)", float, 0.0, 5.0),
+    "saddle_half_window": Option(DEFAULT_HALF_WINDOW, "subpix=saddle: half-size of the fit window, px (window "
+                                                      "2*saddle_half_window+1)", int, 1, 10),
+    "saddle_window_sigma": Option(DEFAULT_WINDOW_SIGMA, "subpix=saddle: standard deviation of the fit's Gaussian "
+                                                        "weights, px (0 = uniform)", float, 0.0, 20.0),
 }
 
 
@@ -249,24 +276,62 @@ class OnnxFrameDetector(LazySession, Detector):
             x = images[k : k + per].astype(np.float32)  # a copy: the caller's images are never touched
             x *= np.float32(1.0 / 255.0)
             maps = self.run_map(x.reshape(len(x), 1, h, w))
-            for m, im, raw in zip(maps, x, images[k : k + per]):
+            part: list[Detections] = []
+            for m, im in zip(maps, x):
                 d = self.decode(m)
                 if self.config["repatch"] and len(d):
                     d = self.repatch(im, d)
                 if self.config["refine_net"] and len(d):
                     d = self.repatch(im, d, self.refine_net_outputs)
-                if self.config["subpix_win"] and len(d):
-                    d = self.subpix(raw, d)
-                result.append(d)
+                part.append(d)
+            result += self.last_stage(images[k : k + per], part)
         return result
+
+    def last_stage(self, images: np.ndarray, dets: list[Detections]) -> list[Detections]:
+        """The ``subpix`` stage on each (H, W) uint8 frame of ``images`` and its detections."""
+        stage = self.config["subpix"]
+        if stage == "cornersubpix" and self.config["subpix_win"]:
+            return [self.subpix(im, d) if len(d) else d for im, d in zip(images, dets)]
+        if stage == "saddle":
+            return self.saddle(images, dets)
+        return list(dets)
 
     def subpix(self, image: np.ndarray, det: Detections) -> Detections:
         """Positions refined by cornerSubPix from the network's (scores kept; duplicates merged)."""
         from .subpix_refine import refine_in_frame
 
-        xy = refine_in_frame(image, det.xy, int(self.config["subpix_win"]))
+        xy = refine_in_frame(image, det.xy, int(self.config["subpix_win"]), float(self.config["max_shift"]))
         keep = _greedy_dedup(xy, self.config["dedup_px"])
         return Detections(xy[keep], det.score[keep])
+
+    def saddle(self, images: np.ndarray, dets: Sequence[Detections]) -> list[Detections]:
+        """Positions moved to the saddle point of a quadratic fitted around each detection of
+        each (H, W) uint8 frame of ``images`` (scores kept; duplicates merged).
+
+        :func:`~markerbench.toolkit.saddle.saddle_refine_points` on every frame, in one
+        vectorised call for the batch (each frame is smoothed once and on its own, so a
+        frame's result does not depend on the rest of the batch). A fit that does not end
+        on a converged saddle, or that would move farther than ``max_shift``, keeps the
+        network's point.
+        """
+        counts = [len(d) for d in dets]
+        if not sum(counts):
+            return list(dets)
+        c = self.config
+        seeds = np.concatenate([d.xy for d in dets])
+        index = np.repeat(np.arange(len(dets)), counts)
+        fit = saddle_refine(np.asarray(images), seeds, image_index=index, sigma=float(c["saddle_sigma"]),
+                            half_window=int(c["saddle_half_window"]), window_sigma=float(c["saddle_window_sigma"]),
+                            max_shift=float(c["max_shift"]))
+        xy = np.where(fit.ok[:, None], fit.xy, seeds)
+        out: list[Detections] = []
+        lo = 0
+        for d, n in zip(dets, counts):
+            mine = xy[lo : lo + n]
+            lo += n
+            keep = _greedy_dedup(mine, c["dedup_px"])
+            out.append(Detections(mine[keep], d.score[keep]) if n else d)
+        return out
 
     def refine_net_outputs(self, crops: np.ndarray) -> np.ndarray:
         """``refine_net``'s patch model on (N, 1, 24, 24) crops in [0, 1] -> (N, C) outputs."""

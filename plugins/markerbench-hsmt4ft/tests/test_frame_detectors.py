@@ -12,10 +12,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from markerbench import Detections
+from markerbench.datasets.synthetic.geometry import MarkerParams
+from markerbench.datasets.synthetic.render import render_batch
+from markerbench.testing import CHECKS
+from markerbench.testing.checks import run_check
+
 import markerbench_hsmt4ft
-from markerbench_hsmt4ft.catalog import FRAME_SPECS, MODELS_DIR
-from markerbench_hsmt4ft.frame_detector import _max_filter, decode_map, shipped_frame_detectors
+from markerbench_hsmt4ft.catalog import FRAME_SPECS, MODELS_DIR, onnx_path
+from markerbench_hsmt4ft.frame_detector import (FRAME_OPTIONS, _greedy_dedup, _max_filter, decode_map,
+                                                shipped_frame_detectors)
 from markerbench_hsmt4ft.frame_scenes import random_frame
+from markerbench_hsmt4ft.subpix_refine import refine_in_frame
 
 FRAME = {c.name: c for c in shipped_frame_detectors()}
 NAMES = sorted(FRAME)
@@ -27,13 +35,22 @@ CHECKPOINT = (REPO_ROOT / json.loads(_FRAME_MANIFEST.read_text())["checkpoint"][
               else PLUGIN_ROOT / "checkpoints" / "mixed-centroid" / "best.pt")
 #: Every marker of the test frames must be found this close by the detector as served, whose
 #: last stage refines each detection with cornerSubPix (``subpix_win`` 4; worst 0.068 px for
-#: each detector on these frames).
-TOLERANCE_PX = {"hsmt4ft-frame": 0.15, "hsmt4ft-s2-frame": 0.15, "mixed-centroid-frame": 0.15}
-#: ... and by the network's own decoding (``subpix_win=0``). mixed-centroid-frame runs a
+#: each detector on these frames) or the saddle fit (the robust frames; worst 0.022 px).
+TOLERANCE_PX = {"hsmt4ft-frame": 0.15, "hsmt4ft-s2-frame": 0.15, "mixed-centroid-frame": 0.15,
+                "hsmt4ft-s2-robust-frame": 0.15, "hsmt4ft-wider-robust-frame": 0.15}
+#: ... and by the network's own decoding (``subpix=none``). mixed-centroid-frame runs a
 #: patch-trained network whose 'same' padding inside each 24x24 patch becomes real
 #: neighbouring pixels on a frame; that costs it accuracy (see the README), hence its
-#: looser bound until it is trained for whole-frame use.
-NET_TOLERANCE_PX = {"hsmt4ft-frame": 0.5, "hsmt4ft-s2-frame": 0.5, "mixed-centroid-frame": 2.5}
+#: looser bound until it is trained for whole-frame use. The curriculum-trained (robust)
+#: models buy detection, not placement (worst 0.45 px here), and their weights may be
+#: retrained: their bound is the contract's 1 px.
+NET_TOLERANCE_PX = {"hsmt4ft-frame": 0.5, "hsmt4ft-s2-frame": 0.5, "mixed-centroid-frame": 2.5,
+                    "hsmt4ft-s2-robust-frame": 1.0, "hsmt4ft-wider-robust-frame": 1.0}
+#: The whole-frame forms of the curriculum-trained models, and their map strides.
+ROBUST_FRAMES = {"hsmt4ft-s2-robust-frame": 2, "hsmt4ft-wider-robust-frame": 1}
+#: The whole-frame detectors that existed before the ``subpix`` option: their last stage is
+#: still cornerSubPix with a 9x9 window and a 3 px trust limit.
+CORNERSUBPIX_FRAMES = ("hsmt4ft-frame", "hsmt4ft-s2-frame", "mixed-centroid-frame")
 
 
 @pytest.fixture(scope="module")
@@ -83,14 +100,113 @@ def test_every_marker_found_no_duplicates(det, frames):
 
 
 def test_network_decoding_alone_finds_every_marker(det, frames):
-    """Without the cornerSubPix stage the network's own positions still find every marker."""
-    own = type(det)(subpix_win=0)
+    """Without the last stage the network's own positions still find every marker."""
+    own = type(det)(subpix="none")
     own.set_threads(1)
     for image, truth in frames:
         out = own.detect(image)
         for p in truth:
             err = np.hypot(*(out.xy - p).T).min()
             assert err <= NET_TOLERANCE_PX[det.name], f"{det.name}: marker at {p.round(3)} {err:.3f} px away"
+
+
+def test_robust_frame_detectors_are_listed():
+    """The robust models' whole-frame forms are registered wherever their model file is shipped."""
+    names = {c.name: c for c in markerbench_hsmt4ft.register_detectors()}
+    for name, stride in ROBUST_FRAMES.items():
+        spec = FRAME_SPECS[name]
+        assert spec.model == spec.base == name[: -len("-frame")] and spec.stride == stride
+        if not onnx_path(spec.model, MODELS_DIR).exists():
+            continue
+        assert name in names and name in FRAME, f"{name}: models/{spec.model}.onnx is shipped but not registered"
+        assert names[name].modes == frozenset({"frame"}) and names[name].stride == stride
+        assert names[name].options["subpix"].default in names[name].options["subpix"].choices
+
+
+@pytest.mark.parametrize("check", sorted(CHECKS))
+@pytest.mark.parametrize("name", sorted(ROBUST_FRAMES))
+def test_robust_frame_detectors_pass_the_contract(name, check):
+    if name not in FRAME:
+        pytest.skip(f"models/{FRAME_SPECS[name].model}.onnx not shipped")
+    res = run_check(check, FRAME[name])
+    assert res.passed, f"{name}: {check}: {res.message}"
+
+
+def test_existing_frame_detectors_keep_cornersubpix():
+    """The ``subpix`` option changed nothing for the detectors that predate it: their default is
+    still cornerSubPix (9x9 window, 3 px trust limit) on the decoded positions."""
+    assert FRAME_OPTIONS["subpix"].default == "cornersubpix"
+    assert FRAME_OPTIONS["subpix_win"].default == 4 and FRAME_OPTIONS["max_shift"].default == 3.0
+    rng = np.random.default_rng(7)
+    image, _ = random_frame(rng, (120, 160), n=5, background="photo")
+    x = (image.astype(np.float32) * np.float32(1.0 / 255.0))[None, None]  # as detect scales it
+    for name in CORNERSUBPIX_FRAMES:
+        if name not in FRAME:
+            continue
+        assert "subpix" not in dict(FRAME_SPECS[name].defaults), name
+        d = FRAME[name]()
+        assert (d.config["subpix"], d.config["subpix_win"], d.config["max_shift"]) == ("cornersubpix", 4, 3.0)
+        c = d.config
+        dec = decode_map(d.run_map(x)[0], d.stride, c["min_confidence"], c["nms_radius"], c["refine"],
+                         c["cluster_px"], c["dedup_px"], c["score"], c["iterations"])
+        xy = refine_in_frame(image, dec.xy, 4, 3.0)  # the last stage as it was written before the option
+        keep = _greedy_dedup(xy, c["dedup_px"])
+        got = d.detect(image)
+        assert np.array_equal(got.xy, xy[keep]) and np.array_equal(got.score, dec.score[keep]), name
+        none = FRAME[name](subpix="none").detect(image)
+        assert np.array_equal(FRAME[name](subpix_win=0).detect(image).xy, none.xy), name
+
+
+def _x_corner_frames(shape: tuple[int, int] = (72, 96)) -> tuple[np.ndarray, np.ndarray]:
+    """One Secchi marker (an X-corner) per frame, rendered exactly by markerbench's renderer at
+    sub-pixel centres whose phases cover the pixel; returns (B, H, W) uint8 and (B, 2) centres."""
+    centres = np.array([[40.5, 30.5], [47.25, 35.75], [52.6, 38.3], [43.0, 33.0], [49.8, 31.1], [45.4, 36.2]])
+    k = len(centres)
+    params = MarkerParams(x=centres[:, 0], y=centres[:, 1], sx=np.full(k, 11.0), sy=np.linspace(9.0, 11.0, k),
+                          r1=np.linspace(0.1, 1.4, k), r2=np.linspace(0.0, 0.6, k), dark=np.full(k, 40.0),
+                          bright=np.full(k, 200.0), background=np.full(k, 110.0))
+    return np.clip(np.rint(render_batch(params, shape)), 0, 255).astype(np.uint8), centres
+
+
+def test_saddle_stage_moves_detections_onto_the_true_centre(det):
+    """``subpix=saddle`` puts each detection on the rendered X-corner's centre, closer than the
+    network's own decoding (``subpix=none``) and within a few hundredths of a pixel."""
+    images, truth = _x_corner_frames()
+    err = {}
+    for stage in ("none", "saddle"):
+        d = type(det)(subpix=stage)
+        d.set_threads(1)
+        out = d.detect_batch(images)
+        err[stage] = np.array([np.hypot(*(o.xy - p).T).min() if len(o) else np.inf for o, p in zip(out, truth)])
+    assert np.isfinite(err["none"]).all(), f"{det.name}: a marker was not detected"
+    rms = {k: float(np.sqrt(np.mean(v ** 2))) for k, v in err.items()}
+    assert err["saddle"].max() < 0.05, (det.name, err)
+    assert rms["saddle"] < rms["none"], (det.name, rms)
+
+
+def test_saddle_stage_keeps_the_network_point_when_not_trusted():
+    """Independent of any weights: the stage itself on given seeds. A seed 0.7 px off moves onto
+    the centre; one farther than ``max_shift`` from the centre, or on a blank frame (no saddle),
+    keeps its place; scores are kept and two seeds converging on one centre merge."""
+    name = next((n for n in sorted(FRAME)), None)
+    if name is None:
+        pytest.skip("no whole-frame model shipped")
+    images, truth = _x_corner_frames()
+    blank = np.full(images.shape[1:], 110, np.uint8)
+    stage = FRAME[name](subpix="saddle", max_shift=1.5)
+    near = truth[0] + [0.5, -0.5]
+    far = truth[1] + [2.0, 1.5]  # 2.5 px: the fit would have to move farther than max_shift
+    dets = [Detections(np.array([near, near + [0.3, 0.3]]), np.array([0.9, 0.8])),
+            Detections(far[None], np.array([0.7])), Detections(np.array([[40.0, 30.0]]), np.array([0.6])),
+            Detections.empty()]
+    out = stage.saddle(np.stack([images[0], images[1], blank, blank]), dets)
+    assert len(out[0]) == 1 and np.hypot(*(out[0].xy[0] - truth[0])) < 0.02 and out[0].score[0] == 0.9
+    assert np.array_equal(out[1].xy, far[None]) and out[1].score[0] == 0.7
+    assert np.array_equal(out[2].xy, [[40.0, 30.0]]) and len(out[3]) == 0
+    loose = FRAME[name](subpix="saddle", max_shift=6.0).saddle(images[1:2], [dets[1]])[0]
+    assert np.hypot(*(loose.xy[0] - truth[1])) < 0.02
+    one = FRAME[name](subpix="saddle", max_shift=1.5).saddle(images[:1], dets[:1])[0]
+    assert np.array_equal(one.xy, out[0].xy)  # a frame's result does not depend on the rest of the batch
 
 
 @pytest.mark.skipif(not (MODELS_DIR / "hsmt4ft-s2-refine.onnx").exists(), reason="hsmt4ft-s2-refine not shipped")
@@ -162,7 +278,7 @@ def test_map_equals_the_patch_model_on_every_window():
     rng = np.random.default_rng(2)
     image, _ = random_frame(rng, (61, 75), n=2)
     x = (image.astype(np.float32) / 255.0)[None, None]
-    for name in ("hsmt4ft-frame", "hsmt4ft-s2-frame"):
+    for name in ("hsmt4ft-frame", "hsmt4ft-s2-frame", *ROBUST_FRAMES):
         if name not in FRAME:
             continue
         f = FRAME[name]()
@@ -208,7 +324,7 @@ def test_frame_inference_never_imports_torch():
         "import sys, numpy as np\n"
         f"sys.path.insert(0, {str(PLUGIN_ROOT)!r})\n"
         "import markerbench, markerbench_hsmt4ft\n"
-        "for n in ('hsmt4ft-frame', 'hsmt4ft-s2-frame', 'mixed-centroid-frame'):\n"
+        f"for n in {tuple(FRAME_SPECS)!r}:\n"
         "    try:\n"
         "        d = markerbench.get_detector(n)\n"
         "    except Exception:\n"
