@@ -21,8 +21,8 @@ from markerbench.reporting.style import CONTEXT, MARKERS, PALETTE, Group, Style
 from markerbench.reporting.tables import (Cell, Table, detector_label, is_frame_run, is_ok, result_rows,
                                           row_classes)
 
-CI_NOTE = ("Brackets: 95 % bootstrap interval (test samples resampled, stratified by class; thresholds and options "
-           "fixed). FPS: median over repeats (IQR).")
+CI_NOTE = ("Brackets: 95 % bootstrap interval (test samples resampled, each with a Poisson(1) weight; thresholds "
+           "and options fixed). FPS: median over repeats (IQR).")
 FRAME_CI_NOTE = ("Brackets: 95 % bootstrap interval (test frames resampled, each with all its true points and "
                  "detections; thresholds and options fixed). FPS: median over repeats (IQR).")
 COMPARE_NOTE = ("Paired bootstrap on the same resampled samples: Δ = A − B; a difference whose 95 % interval "
