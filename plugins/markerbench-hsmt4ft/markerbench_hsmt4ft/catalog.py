@@ -34,7 +34,7 @@ class ModelSpec:
             everywhere: single-pass hsmt4ft is ~0.10 px rmse_axis on synthetic-easy test, but
             single clean contract markers land up to 0.34 px off (hsmt4ft), 0.70
             (hsmt4ft-heatmap) and 0.94 (hsmt4ft-pos-relu) (`markerbench check-plugin
-            markerbench-hsmt4ft`); tighten this to 0.5 px once they are (issue 3).
+            markerbench-hsmt4ft`); the tolerance can be tightened to 0.5 px once they are.
     """
 
     name: str
