@@ -97,6 +97,9 @@ def add_commands(subparsers: Any) -> None:
     t.add_argument("--position-loss-scale", type=float, default=None, metavar="PX",
                    help="Charbonnier position loss with this scale in px instead of Eq. 3's squared error: "
                         "squared below the scale, linear above it (default: the paper's squared error)")
+    t.add_argument("--position-loss-on", choices=("all", "augmented"), default="all",
+                   help="the samples --position-loss-scale covers: all (default), or only a named curriculum's "
+                        "augmented ones, the clean share keeping the squared error")
     t.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     t.set_defaults(handler=cmd_train)
 
@@ -142,6 +145,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                           resume=args.resume, fresh=args.fresh, init_from=args.init_from, curriculum=args.curriculum,
                           checkpoint_minutes=args.checkpoint_minutes, time_limit_minutes=args.time_limit_minutes,
                           heatmap_weight=args.heatmap_weight, position_loss_scale=args.position_loss_scale,
+                          position_loss_on=args.position_loss_on,
                           progress=args.progress,
                           lr_decay_start=args.lr_decay_start, lr_final=args.lr_final,
                           lr_peak=args.lr_peak, ema=args.ema, grow=args.grow, grow_var=args.grow_var,

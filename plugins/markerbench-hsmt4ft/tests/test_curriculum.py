@@ -190,6 +190,22 @@ def test_the_augmenter_keeps_normalised_and_pixel_targets_consistent():
     assert torch.equal(out.x[~moved], b.x[~moved])
 
 
+
+def test_the_augmenter_marks_the_samples_outside_the_clean_share():
+    img, xy_px = markers(64)
+    b = batch_of(img, xy_px, torch.ones(64))
+    cur = CU.NamedCurriculum("blur", (CU.Stage("b", 0, 1, ("gaussian_blur",)),), clean_share=0.5,
+                             ops={"gaussian_blur": (1.0, "")})
+    torch.manual_seed(5)
+    out = FL.FlightTestAugmenter(cur)(b, cur.full())
+    assert out.augmented is not None and out.augmented.dtype == torch.bool and out.augmented.shape == (64,)
+    assert 10 < int(out.augmented.sum()) < 54
+    # every sample in the clean share is exactly as generated; (nearly) every marked one is blurred
+    assert torch.equal(out.x[~out.augmented], b.x[~out.augmented])
+    changed = (out.x - b.x).abs().flatten(1).amax(1) > 0
+    assert float(changed[out.augmented].float().mean()) > 0.9
+    assert out.augmented.shape == FL.FlightTestAugmenter(cur).fixed(b, seed=1).augmented.shape
+
 # -- hard negatives ----------------------------------------------------------------------------
 def x_corner_points(img: torch.Tensor, step: float = 0.25, lo: float = 4.0, hi: float = 19.0,
                     tol_deg: float = 8.0, min_contrast: float = 0.08) -> torch.Tensor:
@@ -333,3 +349,27 @@ def test_a_killed_run_resumes_exactly_with_every_augmentation_on(tmp_path, monke
     monkeypatch.setitem(CU.NAMED, "flight-test", FL.FLIGHT_TEST)
     with pytest.raises(ValueError, match="defined differently"):
         train(_cfg(tmp_path / "b", resume=True, epochs=3, **kw))
+
+
+def test_a_charbonnier_on_the_augmented_samples_only_validates_clean_with_the_square(tmp_path):
+    from markerbench_hsmt4ft.training.export import training_record
+    from markerbench_hsmt4ft.training.train import Trainer, train
+
+    with pytest.raises(ValueError, match="needs --position-loss-scale"):
+        Trainer(_cfg(tmp_path / "x", position_loss_on="augmented"))
+    with pytest.raises(ValueError, match="named --curriculum"):
+        Trainer(_cfg(tmp_path / "y", position_loss_on="augmented", position_loss_scale=0.5, curriculum="none"))
+    kw = {"samples_per_epoch": 64, "batch_size": 16, "val_n": 64, "epochs": 1}
+    plain, masked = (Trainer(_cfg(tmp_path / d, position_loss_scale=0.5, position_loss_on=on, **kw))
+                     for d, on in (("p", "all"), ("m", "augmented")))
+    sq = Trainer(_cfg(tmp_path / "s", **kw))
+    for t in (plain, masked, sq):
+        t.setup()
+    # the same untrained net (same seed): the clean validation loss is Eq. 3's under "augmented"
+    v_sq, v_masked, v_plain = sq.validate(), masked.validate(), plain.validate()
+    assert v_masked["val_loss"] == pytest.approx(v_sq["val_loss"], rel=1e-6)
+    assert v_masked["val_loss"] != pytest.approx(v_plain["val_loss"], rel=1e-3)
+    train(_cfg(tmp_path / "m", position_loss_scale=0.5, position_loss_on="augmented", **kw))
+    ck = read_checkpoint(tmp_path / "m" / "last.pt")
+    assert ck["config"]["position_loss_on"] == "augmented"
+    assert training_record(ck, ck["state"])["position_loss_on"] == "augmented"

@@ -391,3 +391,18 @@ def test_charbonnier_position_loss_is_squared_near_zero_and_linear_far_out():
             assert float(robust - bce) < 0.2 * float(plain - bce)
     e2 = torch.tensor([0.0, 1e-4, 100.0])
     assert torch.allclose(charbonnier(e2, 0.5), torch.tensor([0.0, 1e-4, 2 * 0.25 * (math.sqrt(401) - 1)]), rtol=1e-3)
+
+
+def test_a_robust_mask_keeps_the_squared_error_on_the_unmarked_samples():
+    # two positives 6 px off: the marked one gets the Charbonnier, the other Eq. 3's square
+    p = torch.tensor([1.0, 1.0])
+    target = torch.tensor([[0.5, 0.5], [0.5, 0.5]])
+    pred = target + torch.tensor([[6.0 / 24, 0.0], [6.0 / 24, 0.0]])
+    logits = torch.cat([torch.logit(pred), torch.full((2, 1), 5.0)], 1)
+    bce = torch.nn.functional.binary_cross_entropy_with_logits(logits[:, 2], p)
+    plain, _ = eq3_loss(logits, target, p, 576)
+    robust, _ = eq3_loss(logits, target, p, 576, robust_scale_px=0.5)
+    mixed, _ = eq3_loss(logits, target, p, 576, robust_scale_px=0.5, robust_mask=torch.tensor([True, False]))
+    assert float(mixed - bce) == pytest.approx(0.5 * (float(plain - bce) + float(robust - bce)), rel=1e-4)
+    none, _ = eq3_loss(logits, target, p, 576, robust_scale_px=0.5, robust_mask=torch.tensor([False, False]))
+    assert float(none) == pytest.approx(float(plain), rel=1e-5)

@@ -31,6 +31,9 @@ class Batch:
     xy: torch.Tensor  # (B, 2) normalised targets
     p: torch.Tensor  # (B,) confidence targets
     xy_px: torch.Tensor  # (B, 2) pixel-centre coordinates (NaN for negatives)
+    # (B,) bool: True where a curriculum augmented the sample (its clean share stays False);
+    # None outside a named curriculum. Picks the samples a robust position loss applies to.
+    augmented: torch.Tensor | None = None
 
 
 def chunk_tensors(chunk: markerbench.dataset.Chunk, positives_only: bool = False) -> Batch:

@@ -421,7 +421,8 @@ class FlightTestAugmenter:
         """Augment ``b`` (x (B, 1, H, W) float32 in [0, 1], xy (B, 2), p (B,), xy_px (B, 2)).
 
         Returns a new Batch of the same shapes and dtypes, x clamped to [0, 1]; hard negatives
-        have p = 0, xy (0.5, 0.5), xy_px NaN; warped positives have their targets mapped.
+        have p = 0, xy (0.5, 0.5), xy_px NaN; warped positives have their targets mapped;
+        ``augmented`` (B,) marks the samples outside the clean share.
         """
         x, xy, p, xy_px = b.x, b.xy, b.p, b.xy_px
         n, _, h, w = x.shape
@@ -498,7 +499,7 @@ class FlightTestAugmenter:
         if bool(hj.any()):
             idx = torch.nonzero(hj).flatten()
             x[idx] = jpeg(x[idx].clamp(0.0, 1.0), q[idx], phase[idx])
-        return D.Batch(x.clamp(0.0, 1.0).contiguous(), xy, p, xy_px)
+        return D.Batch(x.clamp(0.0, 1.0).contiguous(), xy, p, xy_px, active)
 
     def fixed(self, b: D.Batch, seed: int, chunk: int = 2048) -> D.Batch:
         """``b`` augmented at full strength with its own generator state (``seed``): the same
@@ -509,4 +510,4 @@ class FlightTestAugmenter:
             full = self.curriculum.full()
             for s in range(0, len(b.x), chunk):
                 parts.append(self(D.Batch(*(getattr(b, f)[s : s + chunk] for f in ("x", "xy", "p", "xy_px"))), full))
-        return D.Batch(*(torch.cat([getattr(q, f) for q in parts]) for f in ("x", "xy", "p", "xy_px")))
+        return D.Batch(*(torch.cat([getattr(q, f) for q in parts]) for f in ("x", "xy", "p", "xy_px", "augmented")))

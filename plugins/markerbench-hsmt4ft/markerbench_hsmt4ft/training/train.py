@@ -42,7 +42,7 @@ from .checkpoints import read_checkpoint
 DEFAULT_WORK = Path(".markerbench-cache") / "train"
 # Settings a resumed run must share with the checkpoint (the rest may change, e.g. epochs).
 FIXED_ON_RESUME = ("model", "dataset", "dataset_seed", "samples_per_epoch", "batch_size", "seed", "lr",
-                   "curriculum", "heatmap_weight", "position_loss_scale", "val_n", "grow", "grow_var", "mix", "mirror", "equivariant")
+                   "curriculum", "heatmap_weight", "position_loss_scale", "position_loss_on", "val_n", "grow", "grow_var", "mix", "mirror", "equivariant")
 
 # Mini-batch size when none is given: 32, the authors' notebook's for SimpleConv. On a CPU
 # it costs about what 256 does per sample (forward + backward, 1 thread: 4,040 vs 4,426
@@ -82,6 +82,9 @@ class TrainConfig:
     heatmap_weight: float = 0.1
     # Charbonnier scale of the position term in px (loss.py); None = the paper's squared error.
     position_loss_scale: float | None = None
+    # Which samples that Charbonnier covers: "all", or "augmented" (a named curriculum's samples
+    # outside its clean share; the clean ones keep Eq. 3's squared error).
+    position_loss_on: str = "all"
     # Cosine decay of the learning rate from ``lr`` at epoch ``lr_decay_start`` down to
     # ``lr_final`` at ``epochs``; may be switched on when resuming a run (a constant 1e-3,
     # the paper's, leaves the validation RMSE bouncing by +-30 % from epoch to epoch).
@@ -234,6 +237,11 @@ class Trainer:
             raise ValueError(f"curriculum {cfg.curriculum!r} is for grey-input models; {cfg.model} takes raw Bayer input")
         if getattr(self.ds, "mode", "patch") != "patch":
             raise ValueError(f"dataset {cfg.dataset} is a {self.ds.mode}-mode dataset; these are patch models")
+        if cfg.position_loss_on not in ("all", "augmented"):
+            raise ValueError(f"position_loss_on {cfg.position_loss_on!r}: expected 'all' or 'augmented'")
+        if cfg.position_loss_on == "augmented" and (cfg.position_loss_scale is None or self.flight is None):
+            raise ValueError("--position-loss-on augmented needs --position-loss-scale and a named --curriculum "
+                             "(it picks the curriculum's augmented samples for the Charbonnier term)")
         self.mix = D.dataset(cfg.mix) if cfg.mix else None
         if self.mix is not None:
             if getattr(self.mix, "mode", "patch") != "patch" or bool(self.mix.raw_input) != bool(self.ds.raw_input):
@@ -352,11 +360,21 @@ class Trainer:
         area = b.x.shape[-1] * b.x.shape[-2]
         if train and isinstance(self.model, HeatmapNet):
             logits, heat = self.model.logits_and_heatmap(b.x)
-            loss, parts = eq3_loss(logits, b.xy, b.p, area, self.linear_xy, self.cfg.position_loss_scale)
+            loss, parts = eq3_loss(logits, b.xy, b.p, area, self.linear_xy, self.cfg.position_loss_scale,
+                                   self.robust_mask(b))
             hl = heatmap_loss(heat, D.gaussian_heatmap(b.xy_px, tuple(b.x.shape[-2:])))
             parts["heatmap"] = hl.detach()
             return loss + self.cfg.heatmap_weight * hl, parts
-        return eq3_loss(self.model.logits(b.x), b.xy, b.p, area, self.linear_xy, self.cfg.position_loss_scale)
+        return eq3_loss(self.model.logits(b.x), b.xy, b.p, area, self.linear_xy, self.cfg.position_loss_scale,
+                        self.robust_mask(b))
+
+    def robust_mask(self, b: D.Batch) -> torch.Tensor | None:
+        """(B,) bool: the samples the Charbonnier position loss covers; None for all of them."""
+        if self.cfg.position_loss_on == "all":
+            return None
+        if b.augmented is None:  # samples no curriculum touched: all clean
+            return torch.zeros(len(b.x), dtype=torch.bool)
+        return b.augmented
 
     @property
     def eval_model(self) -> torch.nn.Module:
@@ -387,10 +405,11 @@ class Trainer:
         tot, pos, bce, sq, npos, correct = 0.0, 0.0, 0.0, 0.0, 0, 0
         n = len(val.x)
         for s in range(0, n, 2048):
-            b = D.Batch(*(getattr(val, f)[s : s + 2048] for f in ("x", "xy", "p", "xy_px")))
+            b = D.Batch(*(getattr(val, f)[s : s + 2048] for f in ("x", "xy", "p", "xy_px")),
+                        None if val.augmented is None else val.augmented[s : s + 2048])
             logits = model.logits(b.x)
             loss, parts = eq3_loss(logits, b.xy, b.p, b.x.shape[-1] * b.x.shape[-2], self.linear_xy,
-                                   self.cfg.position_loss_scale)
+                                   self.cfg.position_loss_scale, self.robust_mask(b))
             k = len(b.x)
             weight = int(parts["n_pos"]) if self.positives_only else k
             tot += float(loss) * weight
@@ -496,7 +515,7 @@ class Trainer:
                 xy, xy_px = b.xy, b.xy_px
                 if cfg.mirror:
                     x, xy, xy_px = random_mirrors(x, xy, xy_px)
-                loss, _ = self.loss(D.Batch(x, xy, b.p, xy_px), train=True)
+                loss, _ = self.loss(D.Batch(x, xy, b.p, xy_px, b.augmented), train=True)
                 self.opt.zero_grad(set_to_none=True)
                 loss.backward()
                 self.opt.step()
