@@ -30,7 +30,7 @@ from markerbench.running.variants import row_key
 from markerbench.running.frame_runner import evaluate_frames
 from markerbench.running.isolation import DEFAULT_MEMORY_LIMIT_MIB, Isolation, WorkerPool
 from markerbench.running.runner import TIMING_WHERE, RunSettings, evaluate, keep_finished
-from markerbench.running.throughput import DEFAULT_ROUNDS, TIMING_MODES, choose_baseline, time_rows
+from markerbench.running.throughput import DEFAULT_ROUNDS, TIMING_MODES, WORKLOAD_NOTE, choose_baseline, time_rows
 
 DEFAULT_DATASET = "synthetic-easy"
 DEFAULT_N = 32000
@@ -142,7 +142,7 @@ def _patch_timing_note(settings: RunSettings) -> str:
         return (f"separate pass after accuracy, one detector after another: {settings.timing_n} test images, "
                 f"1 warm-up, median of {settings.repeats} repeats; {calls}")
     return (f"separate pass after every accuracy pass, interleaved: {settings.repeats} rounds, each timing every "
-            f"detector once back to back on the same {settings.timing_n} test images after one warm-up; "
+            f"detector once back to back on the same {settings.timing_n} test images after one warm-up ({WORKLOAD_NOTE}); "
             f"fps_single/fps_batch are medians over rounds, fps_single_ratio/fps_batch_ratio the median over rounds "
             f"of the ratio to {settings.baseline} timed in the same round; {calls}")
 

@@ -93,3 +93,36 @@ def test_no_fps_records_no_baseline():
     assert res.doc["config"]["baseline_detector"] is None
     assert res.doc["protocol"]["timing"] == "no timing pass (--no-fps)"
     assert all(r["fps_batch"] is None and "fps_batch_ratio" not in r for r in res.rows)
+
+
+def test_a_slow_detector_times_a_prefix_long_enough_and_a_fast_one_every_image():
+    from markerbench.running.throughput import MIN_TIMING_IMAGES, MIN_WORKLOAD_S, workload_images
+
+    assert workload_images(50_000.0, 512) == 512  # 0.1 s at 50k/s is more than there is
+    assert workload_images(2_000.0, 512) == max(MIN_TIMING_IMAGES, int(MIN_WORKLOAD_S * 2_000))
+    assert workload_images(10.0, 512) == MIN_TIMING_IMAGES  # never fewer
+    assert workload_images(10.0, 40) == 40  # never more than the run's images
+    assert workload_images(float("inf"), 300) == 300
+
+
+def test_the_interleaved_pass_records_how_many_images_each_detector_timed(tmp_path):
+    import time
+
+    from markerbench import Detections, Detector
+    from markerbench.running.throughput import MIN_TIMING_IMAGES
+
+    class Sleepy(Detector):  # about 500 images/s: 0.1 s of work is 50 images, so the floor applies
+        name = "sleepy"
+        description = "sleeps 2 ms per image"
+
+        def detect(self, image):
+            time.sleep(0.002)
+            return Detections.single(1.0, 1.0, 1.0)
+
+    res = markerbench.run(detectors=[Sleepy(), "corner-subpix"], repeats=2, in_process=True,
+                          **{**KW, "timing_n": 256})
+    rows = _by_name(res)
+    assert rows["sleepy"]["timing_images"] == MIN_TIMING_IMAGES
+    assert rows["corner-subpix"]["timing_images"] == 256
+    assert 100 < rows["sleepy"]["fps_single"] < 520  # the rate is over the images it timed
+    assert "slow detector times the first of them" in res.doc["protocol"]["timing"]

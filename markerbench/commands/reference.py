@@ -81,7 +81,7 @@ def make_reference(out: Path | None, datasets: Sequence[str] | None = None, dete
     from markerbench.results import Results
     from markerbench.running.executors import make_executor
     from markerbench.running.runner import TIMING_WHERE, RunSettings
-    from markerbench.running.throughput import choose_baseline, interleaved_timing
+    from markerbench.running.throughput import WORKLOAD_NOTE, choose_baseline, interleaved_timing
 
     registry = get_registry()
     names = list(datasets) if datasets else standard_datasets(registry)
@@ -112,7 +112,8 @@ def make_reference(out: Path | None, datasets: Sequence[str] | None = None, dete
                        "negatives": "half of each split: random crops of real photos without markers plus constant "
                                     "images (manifests in datasets/)",
                        "timing": (f"separate pass after accuracy, interleaved: {repeats} rounds, each timing every "
-                                  f"detector once back to back on the same {timing_n} test images after one warm-up; "
+                                  f"detector once back to back on the same {timing_n} test images after one warm-up "
+                                  f"({WORKLOAD_NOTE}); "
                                   "fps_single/fps_batch are medians over rounds; fps_single_ratio/fps_batch_ratio the "
                                   f"median over rounds of the ratio to {baseline} timed in the same round (what "
                                   "`markerbench compare` gates)") if fps else "no timing pass (--no-fps)",

@@ -16,6 +16,12 @@ this machine. ``fps_single``/``fps_batch`` are the medians over rounds of
 the absolute figures (same definitions as the standard pass: after one warm-up, median of
 repeats, thread count recorded).
 
+A slow detector times a prefix of the images: enough for each workload to last about
+``MIN_WORKLOAD_S`` (at least ``MIN_TIMING_IMAGES``), estimated from a short probe before
+its warm-up. A 24x24 CNN costs the same on every patch, so 150 images say what 512 do,
+and the pass no longer spends most of its time on the three slowest rows; fast detectors,
+whose workloads are short and noisy, keep every image. ``timing_images`` records the count.
+
 With isolation (the default) each detector is timed in its own long-lived worker process:
 the timing images are sent to every worker once, and each round the supervisor asks one
 worker after another for "settle, time single calls, time batches, wait until quiet"
@@ -27,6 +33,7 @@ its input changes nothing for the next call or the next detector.
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, Callable, Sequence
 
@@ -49,20 +56,41 @@ TIMING_MODES = ("interleaved", "sequential")
 #: are idle (ONNX Runtime's intra-op threads spin for 30-100 ms after a run; a detector
 #: timed inside that window lost 2-3x here), then this much of its own untimed work.
 SETTLE_S = 0.05
+#: A detector's timed workloads use the first k timing images, k the smallest count that keeps
+#: each workload (single calls, batches) at least this long, but never fewer than
+#: MIN_TIMING_IMAGES (nor more than the run's timing images).
+MIN_WORKLOAD_S = 0.1
+MIN_TIMING_IMAGES = 128
+#: Images of the probe that estimates a detector's rates before its warm-up.
+PROBE_IMAGES = 32
+#: The rule above in words, for the protocol notes of runs and references.
+WORKLOAD_NOTE = (f"a slow detector times the first of them, enough for {MIN_WORKLOAD_S:g} s a workload and at "
+                 f"least {MIN_TIMING_IMAGES}; timing_images per row")
 
 
 class DetectorTimer:
     """One detector's part of every round, in the process it runs in (its worker, or this one).
 
-    Built with one warm-up of each workload; :meth:`round` settles (waits for idle threads,
-    then works untimed for ``SETTLE_S``), times the single calls and the batches, each on a
-    fresh copy of the images, and waits until this process's threads are quiet again.
+    Built with a probe of each workload on the first ``PROBE_IMAGES`` images, which picks how
+    many images it times (:func:`workload_images`), and one warm-up of each workload on
+    those; :meth:`round` settles (waits for idle threads, then works untimed for
+    ``SETTLE_S``), times the single calls and the batches, each on a fresh copy of the
+    images, and waits until this process's threads are quiet again.
     """
 
     def __init__(self, det: Detector, images: np.ndarray, hints: np.ndarray | None, bs: int) -> None:
-        self.det, self.images, self.hints, self.bs = det, images, hints, bs
-        for which in (0, 1):  # warm-up
+        self.det, self.bs = det, bs
+        self.images, self.hints = images[:PROBE_IMAGES], None if hints is None else hints[:PROBE_IMAGES]
+        probe = min(self._time(0), self._time(1))  # images/s of the slower workload, first calls included
+        k = workload_images(probe, len(images))
+        self.images, self.hints = images[:k], None if hints is None else hints[:k]
+        for which in (0, 1):  # warm-up on exactly what is timed
             self._time(which)
+
+    @property
+    def images_timed(self) -> int:
+        """How many images each of its workloads times."""
+        return len(self.images)
 
     def _time(self, which: int) -> float:
         fn = timed_calls(self.det, own_copy(self.images), self.hints, self.bs)[which]  # copy made before timing
@@ -86,9 +114,19 @@ class DetectorTimer:
         return rates
 
 
-def _timer_setup_task(images: np.ndarray, hints: np.ndarray | None, bs: int) -> None:
-    """In the worker: keep the timing images (sent once) and warm its detector up."""
-    worker_state()["timer"] = DetectorTimer(worker_detector(), images, hints, bs)
+def workload_images(rate: float, available: int) -> int:
+    """How many of ``available`` timing images a detector running at ``rate`` images/s times:
+    enough for ``MIN_WORKLOAD_S`` of work, at least ``MIN_TIMING_IMAGES``, at most all."""
+    if not math.isfinite(rate):
+        return available
+    return int(min(available, max(MIN_TIMING_IMAGES, math.ceil(MIN_WORKLOAD_S * max(rate, 0.0)))))
+
+
+def _timer_setup_task(images: np.ndarray, hints: np.ndarray | None, bs: int) -> int:
+    """In the worker: keep the timing images (sent once), warm its detector up; how many it times."""
+    timer = DetectorTimer(worker_detector(), images, hints, bs)
+    worker_state()["timer"] = timer
+    return timer.images_timed
 
 
 def _timer_round_task() -> tuple[float, float]:
@@ -104,7 +142,8 @@ class _WorkerTimer:
         self.worker = worker
         # A round times every image twice, after the settle: budget it as twice the images.
         self.budget = pool.isolation.budget(samples=2 * len(images))
-        worker.call(_timer_setup_task, images, hints, bs, budget=self.budget, what="timing warm-up")
+        self.images_timed = int(worker.call(_timer_setup_task, images, hints, bs, budget=self.budget,
+                                            what="timing warm-up"))
 
     def round(self) -> tuple[float, float]:
         return self.worker.call(_timer_round_task, budget=self.budget, what="timing round", poll_s=TIMING_POLL_S)
@@ -195,14 +234,14 @@ def interleaved_timing(dets: Sequence[Detector], rows: Sequence[dict[str, Any]],
             pool.close()
     base = next((i for i, (det, row, *_) in enumerate(live) if det.name == baseline and row["status"] == "ok"
                  and row.get("variant", "default") == "default"), None)
-    for i, (det, row, _, bs, where) in enumerate(live):
+    for i, (det, row, timer, bs, where) in enumerate(live):
         if row["status"] != "ok":
             continue
         single, batch = (np.asarray(r) for r in rates[i])
         q = {name: np.percentile(a, [25, 50, 75]) for name, a in (("single", single), ("batch", batch))}
         row.update({"fps_single": float(q["single"][1]), "fps_single_iqr": float(q["single"][2] - q["single"][0]),
                     "fps_batch": float(q["batch"][1]), "fps_batch_iqr": float(q["batch"][2] - q["batch"][0]),
-                    "batch_size": bs, "timing_images": len(images), "timing_repeats": len(single),
+                    "batch_size": bs, "timing_images": timer.images_timed, "timing_repeats": len(single),
                     "timing_where": where, "timing_protocol": f"interleaved, {len(single)} rounds"})
         row.update(effective_gflops(det, row))
         if base is not None:
