@@ -77,7 +77,7 @@ def run_pair(detectors: list[str], n: int, tune_n: int, seed: int, threads: int,
     for dataset, options in ((EASY, {}), (VECTOR, {"paired": True})):
         t0 = time.perf_counter()
         res = api.run(detectors, dataset=dataset, n=n, tune_n=tune_n, seed=seed, out=out / dataset, threads=threads,
-                      fps=False, bootstrap=0, dataset_options=options, progress=False, detector_figures=False,
+                      fps=False, bootstrap=0, dataset_options=options, progress=False, all_figures=False,
                       command="benchmarks/renderer_shift.py")
         wall[dataset] = time.perf_counter() - t0
         rows[dataset] = {r["detector"]: r for r in res.rows if r.get("variant") in (None, "default")}

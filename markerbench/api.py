@@ -172,7 +172,7 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
         bootstrap: int = 1000, bootstrap_seed: int = 0,
         dataset_options: Mapping[str, Any] | None = None, timing: str = "interleaved",
         baseline: str | None = None, in_process: bool = False, time_limit: float | None = None,
-        memory_limit: int | None = DEFAULT_MEMORY_LIMIT_MIB, detector_figures: bool = True) -> Results:
+        memory_limit: int | None = DEFAULT_MEMORY_LIMIT_MIB, all_figures: bool = True) -> Results:
     """Run detectors on a dataset split and return the results (written to ``out`` if given).
 
     Args:
@@ -206,8 +206,10 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
             SystemExit), exiting or crashing fails only its row.
         time_limit: seconds one pass of one detector may take (None: 120 s + 20 ms per sample,
             5 s per frame); memory_limit: MiB of resident memory its worker may use (None: no cap).
-        detector_figures: draw the per-detector bias maps and failure galleries (False: the
-            report's tables and summary plots only, for runs that are read as part of a summary).
+        all_figures: draw every figure (False: the report's tables and its cheap summary plots
+            only, for runs read through a summary such as the robustness points; the
+            localisation-recall curves, error-vs-variable figures, bias maps and failure
+            galleries then come later from ``rescore(out, all_figures=True)``).
 
     Ctrl-C stops the detector that is running; the rows finished so far are kept (and written),
     the others have status "interrupted" (``markerbench run`` then exits 130).
@@ -324,7 +326,7 @@ def run(detectors: str | Sequence[str | Detector] | None = None, dataset: str = 
                    "radius_px": radius, "timing_n": timing_n, "repeats": repeats, "timing": timing,
                    "baseline_detector": baseline, "chunk_size": chunk_size,
                    "executor": ex.name, "address": address, "dataset_options": dict(dataset_options or {}),
-                   "dataset_detector_options": dataset_defaults, "detector_figures": bool(detector_figures)},
+                   "dataset_detector_options": dataset_defaults, "all_figures": bool(all_figures)},
         "datasets": [ds.describe()],
         "protocol": {**protocol_notes(settings, ds.name, ds.mode),
                      "where_measured": f"accuracy: {where}; timing: {TIMING_WHERE} (after every accuracy pass)"},
@@ -424,11 +426,12 @@ def check_run_caches(out: Path, doc: Mapping[str, Any]) -> None:
 
 
 @aborts_unfinished_folders  # a rescore that raises drops its staging folder and frees the lock
-def rescore(out: str | Path, radius: float | None = None) -> Results:
+def rescore(out: str | Path, radius: float | None = None, all_figures: bool = False) -> Results:
     """Recompute every metric of a run folder from its predictions cache; no detector runs.
 
     Timing figures are kept from the original results.json. With ``radius`` the
-    matching radius (and so the thresholds) can be changed after the fact. Every cache is
+    matching radius (and so the thresholds) can be changed after the fact; ``all_figures``
+    draws every figure of a run that drew only its summary's. Every cache is
     checked first (:func:`check_run_caches`); the folder is rewritten as a whole, through a
     staging folder that keeps predictions/ and anything else not regenerated, so a failure
     leaves it as it was.
@@ -458,6 +461,8 @@ def rescore(out: str | Path, radius: float | None = None) -> Results:
             row["radius_px"] = radius
             errors[f"{row_key(row)}|{row['dataset']}"] = scored.errors_sample()
         old.doc.setdefault("config", {})["radius_px"] = radius
+        if all_figures:
+            old.doc["config"]["all_figures"] = True
         old.doc.setdefault("protocol", {})["matching_radius_px"] = radius
         old.doc.pop("error_analysis", None)  # recomputed where the dataset can be rebuilt, never kept stale
         boot = old.doc.get("bootstrap") or {}

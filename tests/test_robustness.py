@@ -33,11 +33,11 @@ def test_robustness_runs_each_condition_and_names_the_best(tmp_path):
         assert ("same winner as on the easy set" in c["sentence"]) == (best["detector"] == "corner-subpix")
         point = tmp_path / "robustness" / rb.Condition(c["label"], c["dataset"], c["options"]).slug
         assert (point / "results.json").exists()
-        # A point's folder keeps its tables and summary plots; the per-detector figures are left out.
+        # A point's folder keeps its tables and summary plots; the full figure set is left out.
         plots = {p.name for p in (point / "plots").iterdir()}
-        assert any(name.startswith("error_vs_") for name in plots)
-        assert not any(name.startswith(("bias_map_", "failures_")) for name in plots)
-        assert "bias maps and failure galleries were not drawn" in (point / "report.md").read_text()
+        assert "error_distribution.png" in plots
+        assert not any(name.startswith(("bias_map_", "failures_", "error_vs_", "localisation_recall")) for name in plots)
+        assert "--all-figures" in (point / "report.md").read_text()
     md = (tmp_path / "robustness.md").read_text()
     assert "| shi-tomasi |" in md and "blur σ 2 px" in md
     # The efficiency table: one number per detector and condition, from the rows' own efficiency.
@@ -56,3 +56,28 @@ def test_best_row_skips_low_recall_oracle_and_position_only_rows():
         {"detector": "e", "status": "failed", "f1": None, "rmse_axis_common_px": None},
     ]}
     assert rb.best_row(doc) == "d"
+
+
+def test_a_tiny_gap_is_written_with_its_digits_not_as_zero():
+    from markerbench.workflows.robustness import _px
+
+    assert _px(0.0209) == "0.0209"
+    assert _px(1.23e-5) == "1.2e-05"
+    assert _px(-4e-6) == "-4.0e-06"
+    assert _px(0.0) == "0.0000"
+
+
+def test_report_all_figures_draws_what_a_robustness_point_left_out(tmp_path):
+    from markerbench.api import rescore, run
+
+    out = tmp_path / "point"
+    run(detectors="shi-tomasi,corner-subpix", dataset="synthetic-controlled", dataset_options={"blur": 1.0},
+        n=200, tune_n=100, fps=False, bootstrap=0, progress=False, out=out, all_figures=False)
+    before = {p.name for p in (out / "plots").iterdir()}
+    assert not any(name.startswith(("localisation_recall", "error_vs_", "bias_map_")) for name in before)
+    rescore(out, all_figures=True)
+    after = {p.name for p in (out / "plots").iterdir()}
+    assert "localisation_recall.png" in after
+    assert any(name.startswith("error_vs_") for name in after)
+    assert any(name.startswith("bias_map_") for name in after) and any(n.startswith("failures_") for n in after)
+    assert "--all-figures" not in (out / "report.md").read_text()

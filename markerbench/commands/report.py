@@ -22,9 +22,12 @@ def register_commands(subparsers: Any) -> None:
                     "another run or of another sample count is refused, naming the file (exit 2); the folder is "
                     "rewritten as a whole, so a failure leaves it as it was.",
         examples=["markerbench report reports/latest",
-                  "markerbench report reports/latest --radius 2"])
+                  "markerbench report reports/latest --radius 2",
+                  "markerbench report reports/latest/robustness/synthetic-medium --all-figures"])
     p.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a folder written by `markerbench run`")
     p.add_argument("--radius", type=float, default=None, help="re-match with another radius in px")
+    p.add_argument("--all-figures", action="store_true",
+                   help="draw every figure, also for a run that drew only its summary's (a robustness point)")
     p.set_defaults(handler=cmd_report)
 
 
@@ -35,6 +38,6 @@ def cmd_report(args: argparse.Namespace) -> int:
 
     if not args.run_dir.is_dir():
         raise UsageError(f"{args.run_dir}: no such run folder")
-    results = rescore(args.run_dir, radius=args.radius)
+    results = rescore(args.run_dir, radius=args.radius, all_figures=args.all_figures)
     print_results_table(results.rows)
     return EXIT_FAILED if results.failed else EXIT_OK

@@ -257,10 +257,10 @@ def analysis_plots(out_dir: str | Path, results: Mapping[str, Any]) -> list[Plot
     rows = summary["rows"]
     note = summary.get("note") or f"all {summary.get('n_analysed', 0):,} samples analysed"
     plots = []
+    if not all_figures(results):
+        return plots
     for name, var in (summary.get("variables") or {}).items():
         plots.append(_error_vs(name, var, rows, arrays, note, results))
-    if not detector_figures(results):
-        return plots
     for r in rows:
         plots.append(_bias_map(r, arrays, summary.get("phase_bins", 8)))
     for r in rows:
@@ -268,9 +268,11 @@ def analysis_plots(out_dir: str | Path, results: Mapping[str, Any]) -> list[Plot
     return plots
 
 
-def detector_figures(results: Mapping[str, Any]) -> bool:
-    """Whether the run asked for per-detector bias maps and failure galleries (runs before the option: yes)."""
-    return bool((results.get("config") or {}).get("detector_figures", True))
+def all_figures(results: Mapping[str, Any]) -> bool:
+    """Whether the run asked for every figure (else the summary's: error distribution, accuracy vs
+    throughput, precision-recall). Runs before the option drew them all."""
+    config = results.get("config") or {}
+    return bool(config.get("all_figures", config.get("detector_figures", True)))
 
 
 def _safe(key: str) -> str:

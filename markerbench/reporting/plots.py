@@ -610,7 +610,9 @@ def make_plots(results: Mapping[str, Any], errors: Mapping[str, Any] | None) -> 
     """Every figure of a run's report, in report order."""
     errors = errors or {}
     plots = [*error_distribution(results, errors), *accuracy_vs_throughput(results)]
-    if _loc_rows(result_rows(results), errors):
+    from markerbench.reporting.fairness import all_figures  # fairness draws with this module's helpers
+
+    if all_figures(results) and _loc_rows(result_rows(results), errors):
         plots += localisation_recall(results, errors)
     if any(r.get("pr_curve") for r in result_rows(results)):
         plots.append(pr_curves(results))

@@ -132,11 +132,12 @@ def sections(results: Mapping[str, Any], plots: Sequence[Plot], analysis: Sequen
     out.append(Section("Detectors", 2, [dets if len(dets.rows) <= FOLD_ROWS else folded]))
     out.append(Section("Plots", 2, figures(plots)))
     if analysis:
-        blocks = figures(analysis)
-        if not fairness.detector_figures(results):
-            blocks.append(Para("Per-detector bias maps and failure galleries were not drawn for this run "
-                               "(a robustness point; a plain `markerbench run` of this dataset draws them)."))
-        out.append(Section("Error analysis", 2, blocks))
+        out.append(Section("Error analysis", 2, figures(analysis)))
+    if not fairness.all_figures(results):
+        out.append(Section("Figures left out", 2, [Para(
+            "This run is read through a summary (a robustness point), so it drew only the figures above. The "
+            "localisation-recall curves, error-vs-variable figures, bias maps and failure galleries come from "
+            "its cached predictions with `markerbench report RUN_DIR --all-figures`.")]))
     out.append(Section("Protocol notes", 2, [Items(tuple(summary.protocol_items(results))) if results.get("protocol")
                                              else Para("No protocol recorded.")]))
     diffs = fairness.paper_differences(results)

@@ -67,7 +67,7 @@ def run_robustness(detectors: Sequence[Any], out: str | Path, easy: Mapping[str,
         res = run(detectors=list(detectors), dataset=cond.dataset, dataset_options=dict(cond.options), n=n,
                   tune_n=tune_n, fps=False, threads=threads, bootstrap=bootstrap, progress=progress,
                   out=out / "robustness" / cond.slug, command=f"robustness: {cond.label}",
-                  detector_figures=False)  # the summary is what is read: per-detector figures cost most of a point
+                  all_figures=False)  # the summary is what is read: the full figure set cost most of a point
         summary["conditions"].append(summarise(cond, res.doc, easy_best))
     summary["easy_best"] = easy_best
     atomic_write_json(out / "robustness.json", summary)
@@ -126,14 +126,20 @@ def sentence(label: str, doc: Mapping[str, Any], easy_best: str | None) -> str:
             lo, hi = sorted(-sign * x / math.sqrt(2) for x in cmp_["ci"])
             verdict = "a real difference" if cmp_.get("winner") else "inside the noise"
             text += (f"; against {_name(second)} on the {cmp_.get('n_both', 0):,} samples both matched it is "
-                     f"{gap:.4f} px per axis lower (95 % CI {lo:.4f} to {hi:.4f} px, {verdict})")
+                     f"{_px(gap)} px per axis lower (95 % CI {_px(lo)} to {_px(hi)} px, {verdict})")
         else:
             gap = second["rmse_axis_common_px"] - best["rmse_axis_common_px"]
-            text += f", {gap:.4f} px below {_name(second)} on the common positives"
+            text += f", {_px(gap)} px below {_name(second)} on the common positives"
     if easy_best:
         text += ("; the same winner as on the easy set" if _name(best) == easy_best
                  else f"; the easy-set winner was {easy_best}")
     return text + "."
+
+
+def _px(x: float) -> str:
+    """A pixel difference with four decimals, or two significant digits when smaller than 0.001 px
+    (two saddle fits that converge to the same point differ by 1e-6 px, not by "0.0000")."""
+    return f"{x:.4f}" if x == 0 or abs(x) >= 1e-3 else f"{x:.1e}"
 
 
 def _pair(doc: Mapping[str, Any], a: str, b: str) -> Mapping[str, Any] | None:
