@@ -67,7 +67,7 @@ def register_commands(subparsers: Any) -> None:
                         "perspective, synthetic-medium) and write robustness.md/json: auto (default) = only for a "
                         "plain `markerbench run` with no arguments, the main job")
     p.add_argument("--robustness-n", type=positive_int, default=None, metavar="N",
-                   help="test samples per robustness condition (default 1,000; tune: half of it)")
+                   help="test samples per robustness condition (default 500; tune: half of it)")
     c.add_executor_arguments(p)
     add_isolation_arguments(p)
     p.set_defaults(handler=cmd_run)

@@ -44,8 +44,11 @@ CONDITIONS: tuple[Condition, ...] = (
     Condition("perspective 60°", "synthetic-controlled", {"perspective": 60.0}),
     Condition("synthetic-medium", "synthetic-medium", {}),
 )
-DEFAULT_N = 1000
-DEFAULT_TUNE_N = 500
+#: Test samples per condition (half positives) and tune samples: 250 positives put a
+#: detector's RMSE within about 5 % and still separate the rows the table ranks; the main
+#: job's time goes into the 32,000-sample easy set instead.
+DEFAULT_N = 500
+DEFAULT_TUNE_N = 250
 DEFAULT_BOOTSTRAP = 300
 
 
