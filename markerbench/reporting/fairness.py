@@ -15,7 +15,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from markerbench.reporting import fmt
-from markerbench.reporting.plots import (Plot, coincidence_note, coincident_lines, figure, legend_outside, line_kw,
+from markerbench.reporting.plots import (Plot, all_figures, coincidence_note, coincident_lines, figure, legend_outside, line_kw,
                                          log_scale, note_below, render_png, run_styles, spread, styled)
 from markerbench.reporting.style import CONTEXT, MARKERS, PALETTE, Group, Style
 from markerbench.reporting.tables import (Cell, Table, detector_label, is_frame_run, is_ok, result_rows,
@@ -266,13 +266,6 @@ def analysis_plots(out_dir: str | Path, results: Mapping[str, Any]) -> list[Plot
     for r in rows:
         plots.append(_failures(r, arrays, results))
     return plots
-
-
-def all_figures(results: Mapping[str, Any]) -> bool:
-    """Whether the run asked for every figure (else the summary's: error distribution, accuracy vs
-    throughput, precision-recall). Runs before the option drew them all."""
-    config = results.get("config") or {}
-    return bool(config.get("all_figures", config.get("detector_figures", True)))
 
 
 def _safe(key: str) -> str:

@@ -606,12 +606,17 @@ def pr_curves(results: Mapping[str, Any]) -> Plot:
                 "operating point at the threshold chosen on the tune split.", render_png(fig), notes)
 
 
+def all_figures(results: Mapping[str, Any]) -> bool:
+    """Whether the run asked for every figure (else the summary's: error distribution, accuracy vs
+    throughput, precision-recall). Runs before the option drew them all."""
+    config = results.get("config") or {}
+    return bool(config.get("all_figures", config.get("detector_figures", True)))
+
+
 def make_plots(results: Mapping[str, Any], errors: Mapping[str, Any] | None) -> Sequence[Plot]:
     """Every figure of a run's report, in report order."""
     errors = errors or {}
     plots = [*error_distribution(results, errors), *accuracy_vs_throughput(results)]
-    from markerbench.reporting.fairness import all_figures  # fairness draws with this module's helpers
-
     if all_figures(results) and _loc_rows(result_rows(results), errors):
         plots += localisation_recall(results, errors)
     if any(r.get("pr_curve") for r in result_rows(results)):

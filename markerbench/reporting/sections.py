@@ -13,7 +13,7 @@ from typing import Any, Mapping, Sequence, Union
 from markerbench.reporting import fairness, summary
 from markerbench.reporting.dataset_notes import dataset_notes
 from markerbench.reporting.paper import NOTES as PAPER_NOTES
-from markerbench.reporting.plots import Plot
+from markerbench.reporting.plots import Plot, all_figures
 from markerbench.reporting.tables import (Table, coverage_table, detectors_table, extended_table, failures,
                                           frame_table, has_coverage, is_frame_run, metric_definitions, table_i)
 
@@ -133,7 +133,7 @@ def sections(results: Mapping[str, Any], plots: Sequence[Plot], analysis: Sequen
     out.append(Section("Plots", 2, figures(plots)))
     if analysis:
         out.append(Section("Error analysis", 2, figures(analysis)))
-    if not fairness.all_figures(results):
+    if not all_figures(results):
         out.append(Section("Figures left out", 2, [Para(
             "This run is read through a summary (a robustness point), so it drew only the figures above. The "
             "localisation-recall curves, error-vs-variable figures, bias maps and failure galleries come from "

@@ -23,7 +23,9 @@ def test_only_the_training_forward_changes():
     with torch.no_grad():
         ref = net.eval()(x).clone()
         set_precision(net, "bf16")
-        assert torch.equal(net.eval()(x), ref)  # eval (validation, export) is exactly fp32
+        # eval (validation, export) is fp32: channels-last fp32 kernels may sum in another order on
+        # some CPUs (an ulp, 6e-8 here), far below what bf16's rounding moves (1e-5 and more)
+        assert (net.eval()(x) - ref).abs().max().item() <= 1e-6
         low = net.train()(x)
     diff = (low - ref).abs().max().item()
     assert 0 < diff < 0.01  # bf16 was used, and it rounds, not breaks
@@ -56,8 +58,8 @@ def test_bf16_training_lowers_the_loss_resumes_in_fp32_and_records_it(tmp_path):
 
     def cfg(**kw):
         base = dict(model="hsmt4ft", dataset="synthetic-easy", epochs=3, samples_per_epoch=2048, batch_size=32,
-                    val_n=64, threads=1, work=str(tmp_path / "w"), progress=False, seed=3, lr=3e-3,
-                    precision="bf16")
+                    val_n=64, threads=1, work=str(tmp_path / "w"), progress=False, seed=3, lr=1e-3,
+                    precision="bf16")  # at 3e-3 this tiny run stayed on its first plateau on some CPUs, fp32 too
         base.update(kw)
         return TrainConfig(**base)
 

@@ -238,7 +238,8 @@ def export(model_name: str, work: str | Path | None = None, models_dir: str | Pa
                   "dtype": "float32", "scale": "uint8 / 255"},
         "output": {"name": "xyp", "shape": ["batch", spec.outputs, "h'", "w'"] if fully_conv else ["batch", spec.outputs]},
         "dataset": {"name": dataset, "version": ck.get("dataset_version"), "seed": markerbench.get_dataset(dataset, seed=cfg.get("dataset_seed")).seed},
-        "training": training_record(ck, run_state),
+        # the folder the checkpoint was exported from (the committed one), not where it trained
+        "training": {**training_record(ck, run_state), "work": work.as_posix()},
         "val": ck.get("val"),
         "git_commit_trained": ck.get("git_commit"), "git_commit_exported": git_commit(),
         "torch_version": torch.__version__, "onnxruntime_version": onnxruntime.__version__, "opset": OPSET,
