@@ -81,3 +81,16 @@ def test_report_all_figures_draws_what_a_robustness_point_left_out(tmp_path):
     assert any(name.startswith("error_vs_") for name in after)
     assert any(name.startswith("bias_map_") for name in after) and any(n.startswith("failures_") for n in after)
     assert "--all-figures" not in (out / "report.md").read_text()
+
+
+def test_the_sentence_says_higher_when_the_pair_flips_the_common_subset_order():
+    # best on the common positives, but 0.02 px per axis worse on the samples both matched
+    doc = {"results": [
+        {"detector": "best", "status": "ok", "f1": 0.99, "rmse_axis_common_px": 0.10, "n_common": 200},
+        {"detector": "second", "status": "ok", "f1": 0.99, "rmse_axis_common_px": 0.12, "n_common": 200},
+    ], "comparisons": [{"metric": "rmse_px", "a": "best", "b": "second", "delta": 0.02 * 2 ** 0.5,
+                        "ci": [-0.05 * 2 ** 0.5, 0.09 * 2 ** 0.5], "winner": None, "n_both": 240}]}
+    text = rb.sentence("noise σ 20", doc, None)
+    assert "best is the most accurate" in text
+    assert "0.0200 px per axis higher" in text and "-" not in text.split("higher")[0].split("is ")[-1]
+    assert "inside the noise" in text

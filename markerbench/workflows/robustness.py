@@ -128,8 +128,10 @@ def sentence(label: str, doc: Mapping[str, Any], easy_best: str | None) -> str:
             gap = -sign * cmp_["delta"] / math.sqrt(2)
             lo, hi = sorted(-sign * x / math.sqrt(2) for x in cmp_["ci"])
             verdict = "a real difference" if cmp_.get("winner") else "inside the noise"
+            # On the pair's own samples the order can flip (the common subset is smaller): say which way.
+            way = "lower" if gap >= 0 else "higher"
             text += (f"; against {_name(second)} on the {cmp_.get('n_both', 0):,} samples both matched it is "
-                     f"{_px(gap)} px per axis lower (95 % CI {_px(lo)} to {_px(hi)} px, {verdict})")
+                     f"{_px(abs(gap))} px per axis {way} (95 % CI of the lead {_px(lo)} to {_px(hi)} px, {verdict})")
         else:
             gap = second["rmse_axis_common_px"] - best["rmse_axis_common_px"]
             text += f", {_px(gap)} px below {_name(second)} on the common positives"
