@@ -249,7 +249,7 @@ def analysis_plots(out_dir: str | Path, results: Mapping[str, Any]) -> list[Plot
     from markerbench.scoring.analysis import load
 
     summary = results.get("error_analysis") or {}
-    if not summary.get("rows"):
+    if not summary.get("rows") or not all_figures(results):  # a summary's run draws none of these
         return []
     arrays = load(out_dir)
     if not arrays:
@@ -257,8 +257,6 @@ def analysis_plots(out_dir: str | Path, results: Mapping[str, Any]) -> list[Plot
     rows = summary["rows"]
     note = summary.get("note") or f"all {summary.get('n_analysed', 0):,} samples analysed"
     plots = []
-    if not all_figures(results):
-        return plots
     for name, var in (summary.get("variables") or {}).items():
         plots.append(_error_vs(name, var, rows, arrays, note, results))
     for r in rows:
